@@ -1,0 +1,33 @@
+# The two commands of the README: `make demo` and `make test`.  Each creates .venv with
+# python3 if it is missing and installs the pinned set (constraints.txt) into it.
+PYTHON ?= python3
+VENV   := .venv
+BIN    := $(VENV)/bin
+STAMP  := $(VENV)/.installed-stamp
+OUT    ?= out
+
+.PHONY: demo test venv figures bench clean
+
+$(STAMP): requirements.txt constraints.txt setup.py setup.cfg
+	@test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
+	$(BIN)/python -m pip install --quiet --disable-pip-version-check -c constraints.txt -r requirements.txt
+	$(BIN)/python -m pip install --quiet --disable-pip-version-check --no-deps --no-build-isolation -e .
+	@touch $@
+
+venv: $(STAMP)
+
+demo: $(STAMP)
+	$(BIN)/esdi simulate config/fig4_disk_a1.yaml
+	$(BIN)/esdi figures --out $(OUT)/figures
+
+test: $(STAMP)
+	$(BIN)/python -m pytest -q test
+
+figures: $(STAMP)
+	$(BIN)/esdi figures --out $(OUT)/figures
+
+bench: $(STAMP)
+	$(BIN)/python bench/offline.py
+
+clean:
+	rm -rf build install log $(OUT) .pytest_cache

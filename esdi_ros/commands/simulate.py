@@ -1,0 +1,106 @@
+"""``esdi simulate``: run a scenario offline, without ROS."""
+from __future__ import annotations
+
+import json
+import sys
+
+import numpy as np
+
+from . import add_scenario_arguments, load_scenario
+from ..core.errors import ParameterError
+
+NAME = 'simulate'
+HELP = ('run the digital loop of the node graph without ROS (or the continuous / averaged model); '
+        'report the final orbit centre, radius and distance to the source')
+
+
+def add_arguments(p):
+    add_scenario_arguments(p)
+    model = p.add_mutually_exclusive_group()
+    model.add_argument('--continuous', action='store_true',
+                       help='integrate the continuous-time model (eq. 25 / eq. 6) with solve_ivp instead')
+    model.add_argument('--averaged', action='store_true', help='integrate the averaged system (eq. 33 / eq. 16)')
+    p.add_argument('--method', default='RK45', choices=('RK45', 'DOP853', 'Radau', 'LSODA'),
+                   help='solve_ivp method for --continuous (default RK45)')
+    p.add_argument('--rtol', type=float, default=1e-8, help='solve_ivp rtol (default 1e-8)')
+    p.add_argument('--json', action='store_true', help='print the report as JSON')
+    batch = p.add_argument_group('batch mode (source seeking; vectorized over the batch)')
+    batch.add_argument('--grid', nargs=5, type=float, metavar=('X0', 'X1', 'Y0', 'Y1', 'N'),
+                       help='basin map: N x N initial positions on [X0, X1] x [Y0, Y1]')
+    batch.add_argument('--scales', nargs=3, type=float, metavar=('S0', 'S1', 'N'),
+                       help='sweep the dither size: N scale factors of u from S0 to S1 (disk: radii S a)')
+    batch.add_argument('--tolerance', type=float, default=0.5,
+                       help='batch: a run reaches the global maximum if its centre is this close (m)')
+    batch.add_argument('--save', metavar='FILE.npz', help='batch: save the per-run results')
+
+
+def run(args) -> int:
+    sc = load_scenario(args)
+    if args.grid or args.scales:
+        return _batch(sc, args)
+    from ..core import simulate as sim
+    if args.continuous:
+        tr = sim.run_continuous(sc, method=args.method, rtol=args.rtol, atol=args.rtol * 1e-2)
+    elif args.averaged:
+        tr = sim.run_averaged(sc)
+    else:
+        tr = sim.run_digital(sc)
+    report = {'scenario': sc.source, 'model': tr.kind, 'duration_s': float(tr.t[-1] + sc.h),
+              'steps': len(tr.t)}
+    if sc.graph == 'source_seeking':
+        report['final_position'] = [float(x) for x in tr.final['q']]
+        report.update(tr.orbit().as_dict())
+    else:
+        report['final_theta_hat'] = float(tr.final['theta_hat'])
+    if args.json:
+        print(json.dumps(report, indent=2))
+    else:
+        _print_report(report)
+    return 0
+
+
+def _print_report(r):
+    print(f"{r['scenario']}: {r['model']} model, {r['steps']} steps, {r['duration_s']:g} s")
+    if 'centre' in r:
+        c = r['centre']
+        print(f"  orbit centre     ({c[0]:.6g}, {c[1]:.6g}) m  (mean over the last {r['periods']} "
+              f"dither periods, t = {r['window_s'][0]:.4g} .. {r['window_s'][1]:.4g} s)")
+        print(f"  orbit radius     {r['radius']:.6g} m")
+        print(f"  distance to the global maximum of psi  {r['distance_to_source']:.6g} m")
+    else:
+        print(f"  final theta_hat  {r['final_theta_hat']:.6g}")
+
+
+def _batch(sc, args) -> int:
+    from ..core import simulate as sim
+    if args.grid and args.scales:
+        raise ParameterError('use either --grid or --scales')
+    if args.grid:
+        x0, x1, y0, y1, n = args.grid
+        if n < 1 or n != int(n):
+            raise ParameterError(f'--grid N must be a whole number >= 1, got {n:g}')
+        xs, ys = np.meshgrid(np.linspace(x0, x1, int(n)), np.linspace(y0, y1, int(n)))
+        res = sim.run_batch(sc, initial_positions=np.c_[xs.ravel(), ys.ravel()], progress=True)
+    else:
+        s0, s1, n = args.scales
+        if n < 1 or n != int(n):
+            raise ParameterError(f'--scales N must be a whole number >= 1, got {n:g}')
+        res = sim.run_batch(sc, scales=np.linspace(s0, s1, int(n)), progress=True)
+    ok = res.converged(args.tolerance)
+    summary = {'scenario': sc.source, 'runs': int(ok.size), 'steps': res.steps,
+               'reached_global_maximum': int(ok.sum()), 'tolerance_m': args.tolerance}
+    if args.save:
+        np.savez(args.save, centre=res.centre, radius=res.radius, distance=res.distance,
+                 initial_position=res.initial_position, scale=res.scale, converged=ok)
+        summary['saved'] = args.save
+    if args.json:
+        summary['runs_detail'] = [{'initial_position': res.initial_position[i].tolist(),
+                                   'scale': float(res.scale[i]), 'centre': res.centre[i].tolist(),
+                                   'distance_to_source': float(res.distance[i]), 'converged': bool(ok[i])}
+                                  for i in range(ok.size)]
+        print(json.dumps(summary, indent=2))
+    else:
+        print(f"{sc.source}: {summary['reached_global_maximum']} of {summary['runs']} runs reached the "
+              f"global maximum (centre within {args.tolerance:g} m) after {res.steps} steps",
+              file=sys.stdout)
+    return 0

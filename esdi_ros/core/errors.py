@@ -1,0 +1,22 @@
+"""Exceptions of the numerical core.
+
+Every error raised for bad input is an :class:`EsdiError`; the command-line
+tools and the nodes print its message on one line instead of a trace.
+They subclass builtins so that callers may also catch ``ValueError``.
+"""
+
+
+class EsdiError(Exception):
+    """Base class of all errors that esdi_ros raises on purpose."""
+
+
+class ParameterError(EsdiError, ValueError):
+    """A parameter value is out of range, of the wrong type, or unknown."""
+
+
+class ScenarioError(ParameterError):
+    """A scenario file cannot be read or fails validation (names file and key)."""
+
+
+class ManifoldError(ParameterError):
+    """A dither curve violates Section 4.1 (self-intersection, zero area, u' = 0)."""

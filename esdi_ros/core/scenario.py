@@ -1,0 +1,318 @@
+"""Scenario files: one ROS 2 parameter file per scenario, validated in full.
+
+A scenario file is a ROS 2 parameter file (``node: ros__parameters: {...}``, with
+``/**`` for values shared by every node that declares them).  The same file is
+passed to the nodes with ``--ros-args --params-file`` and read by the offline
+tools through :func:`load`.  An extra section ``esdi:`` (no node has that name, so
+ROS ignores it) chooses the node graph::
+
+    esdi:
+      ros__parameters:
+        graph: source_seeking        # or classical_es
+
+Loading checks every key and value against :mod:`esdi_ros.core.params`:
+unknown sections or keys, wrong types (an integer where a double is expected, as
+rclpy would refuse it), non-finite or out-of-range numbers, invalid fields or
+manifolds, and a sample period that does not resolve the dither are errors that
+name the file, the key, the value and what is allowed.
+"""
+from __future__ import annotations
+
+import copy
+import os
+from dataclasses import dataclass, field as dc_field
+from typing import Any, Iterable
+
+import numpy as np
+import yaml
+
+from . import fields, manifolds
+from .digital import ForceLaw, PlantStep, SISO_A
+from .errors import EsdiError, ParameterError, ScenarioError
+from .params import (FIELD_OWNERS, FIELD_TYPE, MANIFOLD_OWNERS, MANIFOLD_TYPE, NODE_SPECS, USE_SIM_TIME,
+                     Spec, field_kwargs, manifold_kwargs, specs_for)
+
+#: graph name -> the nodes it runs (in start order; the plant last)
+GRAPHS = {
+    'source_seeking': ('sensor', 'highpass', 'controller', 'plant'),
+    'classical_es': ('highpass', 'es_controller', 'siso_plant'),
+}
+#: the node of each graph that owns the clock
+PLANT_OF = {'source_seeking': 'plant', 'classical_es': 'siso_plant'}
+ESDI_SPECS = [Spec('graph', 'source_seeking', 'which node graph the scenario runs', choices=tuple(GRAPHS))]
+SHARED = '/**'
+#: minimum samples per period of the dither's highest harmonic
+MIN_SAMPLES_PER_DITHER_PERIOD = 20
+
+
+def _flatten(d: dict, prefix: str = '') -> dict:
+    out = {}
+    for k, v in d.items():
+        key = f'{prefix}{k}'
+        if isinstance(v, dict):
+            out.update(_flatten(v, key + '.'))
+        else:
+            out[key] = v
+    return out
+
+
+def _nest(flat: dict) -> dict:
+    out: dict = {}
+    for k, v in flat.items():
+        parts = k.split('.')
+        d = out
+        for p in parts[:-1]:
+            d = d.setdefault(p, {})
+        d[parts[-1]] = list(v) if isinstance(v, tuple) else v
+    return out
+
+
+@dataclass(frozen=True, eq=False)
+class Scenario:
+    """A validated scenario: every node's complete parameter values.
+
+    ``values[node][name]`` holds each parameter of each node of the graph (defaults
+    filled in); ``source`` names the file (for messages).
+    """
+
+    graph: str
+    values: dict
+    source: str = '<scenario>'
+    extra: dict = dc_field(default_factory=dict)    # validated sections of optional nodes
+
+    # -- accessors ------------------------------------------------------------------
+    @property
+    def nodes(self) -> tuple:
+        return GRAPHS[self.graph]
+
+    @property
+    def plant_node(self) -> str:
+        return PLANT_OF[self.graph]
+
+    def node(self, name: str) -> dict:
+        if name in self.values:
+            return self.values[name]
+        if name in self.extra:
+            return self.extra[name]
+        raise ParameterError(f'{self.source}: the {self.graph} graph has no node {name!r}')
+
+    @property
+    def h(self) -> float:
+        """Sample period h = 1/sample_rate (s)."""
+        return 1.0 / self.node(self.plant_node)['sample_rate']
+
+    @property
+    def duration(self) -> float:
+        return self.node(self.plant_node)['duration']
+
+    @property
+    def steps(self) -> int:
+        """Number of plant steps: round(duration / h)."""
+        return int(round(self.duration / self.h))
+
+    def field(self) -> fields.Field:
+        owner = 'sensor' if self.graph == 'source_seeking' else 'siso_plant'
+        ftype, kw = field_kwargs(self.node(owner))
+        return fields.make_field(ftype, **kw)
+
+    def manifold(self) -> manifolds.Manifold:
+        kind, kw = manifold_kwargs(self.node('controller'))
+        return manifolds.make_manifold(kind, **kw)
+
+    def force_law(self) -> ForceLaw:
+        c = self.node('controller')
+        return ForceLaw(self.manifold(), c['epsilon'], c['c'], c['mu'], c['phase'],
+                        self.h if c['hold_average'] else 0.0)
+
+    def plant_step(self) -> PlantStep:
+        p = self.node('plant')
+        return PlantStep(p['mass'], p['damping'], self.h)
+
+    def dither_period(self) -> float:
+        """Period of the dither in seconds: 2 pi epsilon (Section 4) or 2 pi / epsilon (Section 3)."""
+        if self.graph == 'source_seeking':
+            return 2 * np.pi * self.node('controller')['epsilon']
+        return 2 * np.pi / self.node('es_controller')['epsilon']
+
+    # -- derived scenarios and files ---------------------------------------------------
+    def with_overrides(self, sets: Iterable[str]) -> 'Scenario':
+        """A new scenario with ``node.param=value`` overrides applied (values parsed as YAML)."""
+        doc = self.to_document()
+        return _build(doc, self.source, sets)
+
+    def with_values(self, node: str, **values) -> 'Scenario':
+        """A new scenario with some of ``node``'s parameters replaced (Python values)."""
+        doc = self.to_document()
+        sec = _flatten(doc[node]['ros__parameters'])
+        sec.update(values)
+        doc[node]['ros__parameters'] = _nest(sec)
+        return _build(doc, self.source, (), strict=False)
+
+    def to_document(self, use_sim_time: bool = False) -> dict:
+        """The scenario as a parameter-file document (nested mappings, complete values).
+        With ``use_sim_time``, every node but the plant gets ``use_sim_time: true``."""
+        doc = {'esdi': {'ros__parameters': {'graph': self.graph}}}
+        for node, vals in {**self.values, **self.extra}.items():
+            v = dict(vals)
+            if use_sim_time and node != self.plant_node:
+                v['use_sim_time'] = True
+            doc[node] = {'ros__parameters': _nest(v)}
+        return copy.deepcopy(doc)
+
+    def write_params_file(self, path, use_sim_time: bool = True) -> str:
+        """Write the complete, validated parameters as a ROS 2 parameter file."""
+        with open(path, 'w', encoding='utf-8') as fh:
+            fh.write(f'# generated by esdi_ros from {self.source}\n')
+            yaml.safe_dump(self.to_document(use_sim_time), fh, sort_keys=False, default_flow_style=None)
+        return str(path)
+
+
+def load(path, overrides: Iterable[str] = ()) -> Scenario:
+    """Read and validate a scenario file; ``overrides`` are ``node.param=value`` strings."""
+    path = os.fspath(path)
+    try:
+        with open(path, encoding='utf-8') as fh:
+            doc = yaml.safe_load(fh)
+    except FileNotFoundError:
+        raise ScenarioError(f'{path}: no such scenario file') from None
+    except OSError as err:
+        raise ScenarioError(f'{path}: cannot read: {err.strerror}') from err
+    except yaml.YAMLError as err:
+        raise ScenarioError(f'{path}: not valid YAML: {" ".join(str(err).split())}') from err
+    return _build(doc, path, overrides)
+
+
+def from_document(doc: dict, source: str = '<dict>', overrides: Iterable[str] = ()) -> Scenario:
+    """Validate a parameter-file document that is already parsed."""
+    return _build(copy.deepcopy(doc), source, overrides)
+
+
+def parse_override(text: str) -> tuple[str, str, Any]:
+    """'node.param=value' -> (node, param, value parsed as YAML)."""
+    if '=' not in text or '.' not in text.split('=', 1)[0]:
+        raise ParameterError(f'--set {text!r}: expected node.param=value, e.g. plant.mass=2.0')
+    key, raw = text.split('=', 1)
+    node, param = key.split('.', 1)
+    try:
+        value = yaml.safe_load(raw)
+    except yaml.YAMLError:
+        raise ParameterError(f'--set {text!r}: the value is not valid YAML') from None
+    return node.strip().lstrip('/'), param.strip(), value
+
+
+def _sections(doc, source):
+    if not isinstance(doc, dict) or not doc:
+        raise ScenarioError(f'{source}: expected a mapping of node names to '
+                            '{ros__parameters: {...}}, got ' + type(doc).__name__)
+    out = {}
+    for name, body in doc.items():
+        if not isinstance(name, str):
+            raise ScenarioError(f'{source}: section name {name!r} is not a string')
+        key = name if name == SHARED else name.lstrip('/')
+        if not isinstance(body, dict) or set(body) != {'ros__parameters'} \
+                or not isinstance(body['ros__parameters'], dict):
+            raise ScenarioError(f'{source}: section {name!r} must contain exactly one key, '
+                                'ros__parameters, holding a mapping')
+        out[key] = _flatten(body['ros__parameters'])
+    return out
+
+
+def _build(doc, source, overrides=(), strict=True) -> Scenario:
+    secs = _sections(doc, source)
+    esdi = secs.pop('esdi', {})
+    for k in esdi:
+        if k not in {s.name for s in ESDI_SPECS}:
+            raise ScenarioError(f'{source}: esdi.{k}: unknown key; allowed: graph')
+    graph = ESDI_SPECS[0].validate(esdi.get('graph', 'source_seeking'), f'{source}: esdi.', strict)
+    shared = secs.pop(SHARED, {})
+    graph_nodes = GRAPHS[graph]
+    for name in secs:
+        if name not in NODE_SPECS:
+            raise ScenarioError(f'{source}: unknown section {name!r}; the {graph} graph has the nodes '
+                                f'{", ".join(graph_nodes)} (and /** for shared values)')
+    # overrides (non-strict: integers become doubles where a double is expected)
+    over: dict = {}
+    for text in overrides:
+        node, param, value = parse_override(text)
+        if node not in graph_nodes and node not in secs and node not in NODE_SPECS:
+            raise ParameterError(f'--set {text!r}: no node {node!r} in the {graph} graph '
+                                 f'({", ".join(graph_nodes)})')
+        over.setdefault(node, {})[param] = value
+    for name in set(over) | set(graph_nodes):
+        secs.setdefault(name, {})
+
+    values, extra = {}, {}
+    shared_used = set()
+    for name, sec in secs.items():
+        raw = {**shared, **sec, **over.get(name, {})}
+        explicit = set(sec) | set(over.get(name, {}))
+        where = f'{source}: {name}.'
+        # the type keys first: they decide which other keys exist
+        if name in FIELD_OWNERS and 'field.type' in raw:
+            raw['field.type'] = FIELD_TYPE.validate(raw['field.type'], where, strict)
+        if name in MANIFOLD_OWNERS and 'manifold.type' in raw:
+            raw['manifold.type'] = MANIFOLD_TYPE.validate(raw['manifold.type'], where, strict)
+        table = {s.name: s for s in specs_for(name, raw)}
+        table['use_sim_time'] = USE_SIM_TIME
+        vals = {}
+        for key, value in raw.items():
+            if key not in table:
+                if key not in explicit:
+                    continue                                     # a /** key this node does not declare
+                raise ScenarioError(f'{where}{key}: unknown parameter; {name} declares: '
+                                    + ', '.join(sorted(table)))
+            if key in shared:
+                shared_used.add(key)
+            is_override = key in over.get(name, {})
+            vals[key] = table[key].validate(value, where, strict and not is_override)
+        for spec in table.values():
+            if spec.name not in vals and spec.name != 'use_sim_time':
+                vals[spec.name] = tuple(spec.default) if isinstance(spec.default, list) else spec.default
+        vals.pop('use_sim_time', None)
+        (values if name in graph_nodes else extra)[name] = vals
+    unused = set(shared) - shared_used
+    if unused:
+        raise ScenarioError(f'{source}: /**.{sorted(unused)[0]}: no node of the {graph} graph '
+                            'declares this parameter')
+    sc = Scenario(graph, values, source, extra)
+    _check_consistency(sc)
+    return sc
+
+
+def _check_consistency(sc: Scenario):
+    src = sc.source
+    try:
+        if sc.graph == 'source_seeking':
+            sc.field()
+            m = sc.manifold()
+            sc.force_law()
+            if sc.field().dim != 2:
+                raise ParameterError('sensor.field.type: source seeking needs a 2-D field')
+        else:
+            f = sc.field()
+            if f.dim != 1:
+                raise ParameterError('siso_plant.field.type: the classical loop needs a 1-D field')
+    except EsdiError as err:
+        raise ScenarioError(f'{src}: {err}') from err
+    plant = sc.plant_node
+    rates = {n: sc.values[n]['sample_rate'] for n in sc.nodes if 'sample_rate' in sc.values[n]}
+    if len(set(rates.values())) > 1:
+        raise ScenarioError(f'{src}: sample_rate differs between nodes {rates}; set it once under /**')
+    h = sc.h
+    if sc.graph == 'source_seeking':
+        eps = sc.values['controller']['epsilon']
+        per = 2 * np.pi * eps / m.max_harmonic
+        what = f'the dither period of the highest harmonic, 2 pi epsilon / {m.max_harmonic}'
+    else:
+        per = 2 * np.pi / sc.values['es_controller']['epsilon']
+        fastest = float(np.max(np.abs(np.linalg.eigvals(SISO_A))))
+        per = min(per, MIN_SAMPLES_PER_DITHER_PERIOD / fastest)
+        what = 'the dither period 2 pi / epsilon and 20 / (fastest plant rate)'
+    n = per / h
+    if n < MIN_SAMPLES_PER_DITHER_PERIOD:
+        raise ScenarioError(
+            f'{src}: {plant}.sample_rate = {1 / h:g} Hz does not resolve the dither: {n:.3g} samples per '
+            f'{what} = {per:.4g} s; need >= {MIN_SAMPLES_PER_DITHER_PERIOD}, i.e. sample_rate >= '
+            f'{MIN_SAMPLES_PER_DITHER_PERIOD / per:.4g} Hz')
+    if sc.duration < h:
+        raise ScenarioError(f'{src}: {plant}.duration = {sc.duration:g} s is shorter than one sample')

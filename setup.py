@@ -1,0 +1,45 @@
+"""ament_python / pip build of esdi_ros.
+
+colcon honours setup.cfg and puts the console scripts into lib/esdi_ros (what
+``ros2 run`` looks for); pip ignores ``install_scripts`` and puts them into bin/.
+"""
+from glob import glob
+
+from setuptools import find_packages, setup
+
+PACKAGE = 'esdi_ros'
+
+#: executable name -> module with a ``main()``; one per node plus the ``esdi`` tool.
+EXECUTABLES = {
+    'plant': 'esdi_ros.nodes.plant',
+    'sensor': 'esdi_ros.nodes.sensor',
+    'highpass': 'esdi_ros.nodes.highpass',
+    'controller': 'esdi_ros.nodes.controller',
+    'recorder': 'esdi_ros.nodes.recorder',
+    'replay': 'esdi_ros.nodes.replay',
+    'siso_plant': 'esdi_ros.nodes.siso_plant',
+    'es_controller': 'esdi_ros.nodes.es_controller',
+    'field_map': 'esdi_ros.nodes.field_map',
+    'esdi': 'esdi_ros.cli',
+}
+
+setup(
+    name=PACKAGE,
+    version='0.1.0',
+    packages=find_packages(exclude=['test', 'test.*', 'bench']),
+    data_files=[
+        ('share/ament_index/resource_index/packages', ['resource/' + PACKAGE]),
+        ('share/' + PACKAGE, ['package.xml']),
+        ('share/' + PACKAGE + '/config', sorted(glob('config/*.yaml'))),
+    ],
+    install_requires=['setuptools', 'numpy', 'scipy', 'PyYAML', 'matplotlib', 'tqdm', 'mcap'],
+    zip_safe=True,
+    maintainer='esdi_ros developers',
+    maintainer_email='esdi@example.org',
+    description='Extremum-seeking source seeking with double integrators, on ROS 2 Jazzy.',
+    license='Apache-2.0',
+    tests_require=['pytest'],
+    entry_points={
+        'console_scripts': [f'{name} = {module}:main' for name, module in EXECUTABLES.items()],
+    },
+)
