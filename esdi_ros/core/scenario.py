@@ -244,8 +244,14 @@ def _build(doc, source, overrides=(), strict=True) -> Scenario:
     values, extra = {}, {}
     shared_used = set()
     for name, sec in secs.items():
-        raw = {**shared, **sec, **over.get(name, {})}
-        explicit = set(sec) | set(over.get(name, {}))
+        mine = over.get(name, {})
+        for tkey in ('field.type', 'manifold.type'):
+            if tkey in mine and mine[tkey] != sec.get(tkey):
+                # --set switched the type: the file's keys of the old type no longer apply
+                prefix = tkey.split('.')[0] + '.'
+                sec = {k: v for k, v in sec.items() if not k.startswith(prefix)}
+        raw = {**shared, **sec, **mine}
+        explicit = set(sec) | set(mine)
         where = f'{source}: {name}.'
         # the type keys first: they decide which other keys exist
         if name in FIELD_OWNERS and 'field.type' in raw:
@@ -263,7 +269,7 @@ def _build(doc, source, overrides=(), strict=True) -> Scenario:
                                     + ', '.join(sorted(table)))
             if key in shared:
                 shared_used.add(key)
-            is_override = key in over.get(name, {})
+            is_override = key in mine
             vals[key] = table[key].validate(value, where, strict and not is_override)
         for spec in table.values():
             if spec.name not in vals and spec.name != 'use_sim_time':
