@@ -83,7 +83,15 @@ def test_bad_values_name_file_key_value_and_allowed(tmp_path, node, key, value, 
 def test_unknown_section_and_bad_structure(tmp_path):
     doc = fig4_doc()
     doc['plnat'] = {'ros__parameters': {'mass': 1.0}}
-    with pytest.raises(ScenarioError, match="unknown section 'plnat'"):
+    with pytest.raises(ScenarioError, match="section 'plnat': unknown section; the source_seeking graph"):
+        scenario.load(write(tmp_path, doc))
+    doc = fig4_doc()
+    doc['siso_plant'] = {'ros__parameters': {'initial_state': [0.0, 0.0]}}
+    with pytest.raises(ScenarioError, match="section 'siso_plant': it belongs to the classical_es graph"):
+        scenario.load(write(tmp_path, doc))
+    doc = fig4_doc()
+    doc['plant']['ros__parameters']['use_sim_time'] = True
+    with pytest.raises(ScenarioError, match='plant.use_sim_time = True: the plant publishes /clock'):
         scenario.load(write(tmp_path, doc))
     doc = fig4_doc()
     doc['plant'] = {'mass': 1.0}

@@ -10,7 +10,7 @@ file's ``field.type`` and ``field.*`` keys do.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, field as dc_field
+from dataclasses import dataclass
 from typing import Callable, ClassVar
 
 import numpy as np

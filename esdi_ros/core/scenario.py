@@ -29,7 +29,7 @@ import yaml
 from . import fields, manifolds
 from .digital import ForceLaw, PlantStep, SISO_A
 from .errors import EsdiError, ParameterError, ScenarioError
-from .params import (FIELD_OWNERS, FIELD_TYPE, MANIFOLD_OWNERS, MANIFOLD_TYPE, NODE_SPECS, USE_SIM_TIME,
+from .params import (FIELD_OWNERS, FIELD_TYPE, MANIFOLD_OWNERS, MANIFOLD_TYPE, USE_SIM_TIME,
                      Spec, field_kwargs, manifold_kwargs, specs_for)
 
 #: graph name -> the nodes it runs (in start order; the plant last)
@@ -39,6 +39,8 @@ GRAPHS = {
 }
 #: the node of each graph that owns the clock
 PLANT_OF = {'source_seeking': 'plant', 'classical_es': 'siso_plant'}
+#: nodes that may run with either graph (their sections are validated when present)
+OPTIONAL_NODES = ('recorder', 'replay', 'field_map')
 ESDI_SPECS = [Spec('graph', 'source_seeking', 'which node graph the scenario runs', choices=tuple(GRAPHS))]
 SHARED = '/**'
 #: minimum samples per period of the dither's highest harmonic
@@ -227,14 +229,17 @@ def _build(doc, source, overrides=(), strict=True) -> Scenario:
     shared = secs.pop(SHARED, {})
     graph_nodes = GRAPHS[graph]
     for name in secs:
-        if name not in NODE_SPECS:
-            raise ScenarioError(f'{source}: unknown section {name!r}; the {graph} graph has the nodes '
-                                f'{", ".join(graph_nodes)} (and /** for shared values)')
+        if name not in graph_nodes and name not in OPTIONAL_NODES:
+            other = [g for g, nodes in GRAPHS.items() if name in nodes]
+            why = f'it belongs to the {other[0]} graph' if other else 'unknown section'
+            raise ScenarioError(f'{source}: section {name!r}: {why}; the {graph} graph has the nodes '
+                                f'{", ".join(graph_nodes)} (optional: {", ".join(OPTIONAL_NODES)}; '
+                                'and /** for shared values)')
     # overrides (non-strict: integers become doubles where a double is expected)
     over: dict = {}
     for text in overrides:
         node, param, value = parse_override(text)
-        if node not in graph_nodes and node not in secs and node not in NODE_SPECS:
+        if node not in graph_nodes and node not in OPTIONAL_NODES:
             raise ParameterError(f'--set {text!r}: no node {node!r} in the {graph} graph '
                                  f'({", ".join(graph_nodes)})')
         over.setdefault(node, {})[param] = value
@@ -274,7 +279,9 @@ def _build(doc, source, overrides=(), strict=True) -> Scenario:
         for spec in table.values():
             if spec.name not in vals and spec.name != 'use_sim_time':
                 vals[spec.name] = tuple(spec.default) if isinstance(spec.default, list) else spec.default
-        vals.pop('use_sim_time', None)
+        if vals.pop('use_sim_time', False) and name == PLANT_OF[graph]:
+            raise ScenarioError(f'{where}use_sim_time = True: the {name} publishes /clock and must run '
+                                'on wall-clock time (remove the key)')
         (values if name in graph_nodes else extra)[name] = vals
     unused = set(shared) - shared_used
     if unused:
