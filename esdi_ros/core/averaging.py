@@ -27,6 +27,10 @@ Quadratures and their accuracy:
 * eq. (15) is Gauss-Chebyshev of the second kind: exact for polynomials of
   degree <= 2n - 1, geometric convergence for analytic psi.
 
+M is always the region enclosed by the zero-mean curve u that the mass traces (a
+parametrization given with a non-zero mean was shifted, see :mod:`manifolds`): that
+is the average the closed loop follows, since q = q~ + u(t/eps) + O(eps) (eq. 26).
+
 Every function takes points ``q`` of shape (..., 2) (or ``theta`` of any shape in
 1-D) and works in chunks so that large grids do not exhaust memory.
 """
@@ -56,18 +60,10 @@ def _chunked(fn, q, width, out_shape):
     return out.reshape(lead + out_shape)
 
 
-def _offset(manifold):
-    return np.asarray(manifold.offset, dtype=float)
-
-
 def grad_psi_bar(field: Field, manifold: Manifold, q, n_tau: int = N_TAU):
-    """grad psi_bar_M(q) by the boundary integral (eqs. 28-30); shape (..., 2), 1/m units of psi.
-
-    ``manifold.offset`` (a non-zero-mean parametrization) shifts M; the gradient is
-    that of the average over the shifted region, like :func:`psi_bar`.
-    """
+    """grad psi_bar_M(q) by the boundary integral (eqs. 28-30); shape (..., 2), 1/m units of psi."""
     tau = manifold.nodes(n_tau)
-    pts = manifold.u(tau) + _offset(manifold)             # (n, 2)
+    pts = manifold.u(tau)                                  # (n, 2)
     wn = manifold.scaled_normal(tau) * (manifold.period / n_tau / manifold.area)
 
     def fn(rows):
@@ -77,7 +73,7 @@ def grad_psi_bar(field: Field, manifold: Manifold, q, n_tau: int = N_TAU):
 
 def z_bar(field: Field, manifold: Manifold, q, n_tau: int = N_TAU):
     """z_bar_M(q), the mean of psi along one dither period (eq. 32); shape (...)."""
-    pts = manifold.u(manifold.nodes(n_tau)) + _offset(manifold)
+    pts = manifold.u(manifold.nodes(n_tau))
 
     def fn(rows):
         return field.psi(rows[:, None, :] + pts).mean(axis=1)
@@ -92,7 +88,7 @@ def psi_bar(field: Field, manifold: Manifold, q, n_tau: int = N_TAU, n_s: int = 
     jac = (u[:, 0] * du[:, 1] - u[:, 1] * du[:, 0]) * manifold.orientation   # (n_tau,)
     x, w = np.polynomial.legendre.leggauss(n_s)
     s, ws = 0.5 * (x + 1), 0.5 * w                                      # on [0, 1]
-    pts = (s[:, None, None] * u[None]).reshape(-1, 2) + _offset(manifold)  # (n_s*n_tau, 2)
+    pts = (s[:, None, None] * u[None]).reshape(-1, 2)                   # (n_s*n_tau, 2)
     weights = (ws[:, None] * s[:, None] * jac[None]).ravel() * (manifold.period / n_tau / manifold.area)
 
     def fn(rows):

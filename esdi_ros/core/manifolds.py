@@ -10,8 +10,10 @@ complex Fourier series
 so that u, its derivatives and its zero-mean antiderivative U are exact:
 d^n/dtau^n multiplies c_k by (i k)^n and U has the coefficients c_k / (i k).
 A parametrization that is not zero-mean (a constant term c_0) is shifted so
-that it is: c_0 is dropped and kept as :attr:`Manifold.offset`, which only
-moves M and so only shifts psi_bar_M (eq. 31) by that vector.
+that it is: c_0 is dropped (and kept, for information only, as
+:attr:`Manifold.offset`).  From then on M is the region enclosed by the shifted,
+zero-mean curve: the mass orbits its centre along that curve, and psi_bar_M
+(eq. 31) is the average over that region.
 
 The area is A(M) = pi * |sum_k k |c_k|^2| (Green's theorem), the orientation is
 the sign of that sum (+1 counter-clockwise); the outward unit normal is
