@@ -1,0 +1,867 @@
+"""rosbag2 bags (MCAP storage) without rclpy: writer, reader and repair.
+
+A bag is a directory, as ``ros2 bag record -s mcap`` on ROS 2 Jazzy writes it::
+
+    PATH/metadata.yaml        rosbag2_bagfile_information, version 9
+    PATH/<name>_0.mcap        the messages (<name> = the directory's name)
+    PATH/scenario.yaml        esdi_ros: a copy of the scenario (see below)
+
+The MCAP file follows the MCAP ROS 2 profile as rosbag2_storage_mcap writes it:
+header profile ``ros2``; one Schema per message type, encoding ``ros2msg``, with the
+complete definition text (:func:`esdi_ros.core.cdr.message_definition`); one Channel per
+topic, message encoding ``cdr``, with metadata ``offered_qos_profiles`` (the YAML
+rosbag2 writes, :func:`qos_yaml`) and ``topic_type_hash``; messages in chunks of about
+``chunk_size`` bytes, zstd-compressed, each followed by its message indexes; a Metadata
+record ``rosbag2`` (key ``serialized_metadata``) and the summary section (schemas,
+channels, statistics, chunk / attachment / metadata indexes, summary offsets).
+
+Time: the log time of each message is the *simulated* time it belongs to (ns), so a
+bag plots against the simulation's own time axis; the publish time is the wall-clock
+time the publisher sent it (ns since the epoch), or the log time for offline bags.
+
+Scenario: the scenario the run used (the validated parameter document as YAML) is
+stored as an MCAP attachment ``scenario.yaml`` (media type ``application/yaml``),
+written right after the MCAP header so that it survives a crash, and as
+``PATH/scenario.yaml``; metadata.yaml names it in ``custom_data``
+(``esdi_ros.scenario: scenario.yaml``).  ``esdi check`` needs nothing else.
+
+Crash safety: the writer hands every finished record to the operating system at once
+(no user-space buffer), so after a SIGKILL the file holds every chunk finished before
+it, and only the chunk being filled is lost.  Such a file has no summary, and the
+directory no metadata.yaml; :class:`BagReader` reads it anyway (by scanning the
+records, ignoring the torn tail) and :func:`repair` finishes it in place: it cuts the
+torn tail, appends the summary section computed from the chunks, and writes
+metadata.yaml.  A write error (disk full) stops the writer with :class:`BagWriteError`;
+it cuts the torn record and tries to finish the file in place, so what was written is
+readable either way.
+"""
+from __future__ import annotations
+
+import errno
+import io
+import os
+import pathlib
+import time
+import zlib
+from collections import defaultdict
+from dataclasses import dataclass, field
+
+import yaml
+from mcap.data_stream import ReadDataStream, RecordBuilder
+from mcap.opcode import Opcode
+from mcap.records import (Attachment, AttachmentIndex, Channel, Chunk, ChunkIndex, DataEnd, Footer,
+                          Header, Message, MessageIndex, Metadata, MetadataIndex, Schema, Statistics,
+                          SummaryOffset)
+from mcap.stream_reader import breakup_chunk
+from mcap.writer import CompressionType, IndexType, Writer
+
+from . import cdr
+from .errors import EsdiError
+
+METADATA_FILE = 'metadata.yaml'
+SCENARIO_ATTACHMENT = 'scenario.yaml'
+METADATA_VERSION = 9
+MAGIC = b'\x89MCAP0\r\n'
+#: uncompressed bytes per chunk (rosbag2's MCAP default is 768 KiB; smaller chunks lose
+#: less on a crash, larger ones compress better)
+DEFAULT_CHUNK_SIZE = 256 * 1024
+#: RMW_DURATION_INFINITE as rosbag2 writes it: {sec: 9223372036, nsec: 854775807}
+INFINITE = (9223372036, 854775807)
+LIBRARY = 'esdi_ros'
+
+
+class BagError(EsdiError):
+    """A bag cannot be opened, read or written."""
+
+
+class BagExistsError(BagError):
+    """The writer refuses to overwrite an existing bag."""
+
+
+class BagWriteError(BagError):
+    """Writing failed (disk full, I/O error); what was written before stays readable."""
+
+
+# --- QoS -------------------------------------------------------------------------------
+
+_HISTORY = ('system_default', 'keep_last', 'keep_all', 'unknown')
+_RELIABILITY = ('system_default', 'reliable', 'best_effort', 'unknown', 'best_available')
+_DURABILITY = ('system_default', 'transient_local', 'volatile', 'unknown', 'best_available')
+_LIVELINESS = ('system_default', 'automatic', 'manual_by_node', 'manual_by_topic', 'unknown',
+               'best_available')
+
+
+@dataclass(frozen=True)
+class QosProfile:
+    """One offered QoS profile as rosbag2 stores it (metadata version 9: policy names in
+    lower case, durations as (sec, nsec)).  The defaults are what Fast DDS reports for a
+    publisher with rclpy's default profile, as ``get_publishers_info_by_topic`` returns
+    it: history 'unknown', depth 0 (discovery does not carry them), infinite durations."""
+
+    history: str = 'unknown'
+    depth: int = 0
+    reliability: str = 'reliable'
+    durability: str = 'volatile'
+    deadline: tuple = INFINITE
+    lifespan: tuple = INFINITE
+    liveliness: str = 'automatic'
+    liveliness_lease_duration: tuple = INFINITE
+    avoid_ros_namespace_conventions: bool = False
+
+    def as_dict(self) -> dict:
+        def dur(d):
+            return {'sec': int(d[0]), 'nsec': int(d[1])}
+        return {'history': self.history, 'depth': int(self.depth), 'reliability': self.reliability,
+                'durability': self.durability, 'deadline': dur(self.deadline),
+                'lifespan': dur(self.lifespan), 'liveliness': self.liveliness,
+                'liveliness_lease_duration': dur(self.liveliness_lease_duration),
+                'avoid_ros_namespace_conventions': bool(self.avoid_ros_namespace_conventions)}
+
+    @classmethod
+    def from_dict(cls, d: dict) -> 'QosProfile':
+        """From a v9 mapping (names) or a v8 one (rmw enum integers)."""
+        def name(value, names):
+            if isinstance(value, int) and 0 <= value < len(names):
+                return names[value]
+            return str(value).lower()
+
+        def dur(v):
+            return (int(v['sec']), int(v['nsec']))
+        try:
+            return cls(name(d['history'], _HISTORY), int(d['depth']), name(d['reliability'], _RELIABILITY),
+                       name(d['durability'], _DURABILITY), dur(d['deadline']), dur(d['lifespan']),
+                       name(d['liveliness'], _LIVELINESS), dur(d['liveliness_lease_duration']),
+                       bool(d['avoid_ros_namespace_conventions']))
+        except (KeyError, TypeError, ValueError) as err:
+            raise BagError(f'offered_qos_profiles: malformed profile {d!r} ({err})') from None
+
+    @classmethod
+    def from_enums(cls, history, depth, reliability, durability, deadline_ns, lifespan_ns,
+                   liveliness, lease_ns, avoid) -> 'QosProfile':
+        """From rmw enum values and durations in ns (what rclpy's QoSProfile holds)."""
+        def dur(ns):
+            ns = int(ns)
+            return INFINITE if ns >= 2**63 - 1 else divmod(ns, 1_000_000_000)
+        return cls(_HISTORY[history] if history < len(_HISTORY) else 'unknown', int(depth),
+                   _RELIABILITY[reliability] if reliability < len(_RELIABILITY) else 'unknown',
+                   _DURABILITY[durability] if durability < len(_DURABILITY) else 'unknown',
+                   dur(deadline_ns), dur(lifespan_ns),
+                   _LIVELINESS[liveliness] if liveliness < len(_LIVELINESS) else 'unknown',
+                   dur(lease_ns), bool(avoid))
+
+
+class _RosbagDumper(yaml.SafeDumper):
+    """YAML in the layout of yaml-cpp, which rosbag2 uses: sequences indented under their
+    key, empty strings as "", null as ~."""
+
+    def increase_indent(self, flow=False, indentless=False):
+        return super().increase_indent(flow, False)
+
+
+_RosbagDumper.add_representer(
+    str, lambda d, s: d.represent_scalar('tag:yaml.org,2002:str', s, style='"' if s == '' else None))
+_RosbagDumper.add_representer(type(None), lambda d, _: d.represent_scalar('tag:yaml.org,2002:null', '~'))
+
+
+def _dump(obj) -> str:
+    return yaml.dump(obj, Dumper=_RosbagDumper, sort_keys=False, default_flow_style=False,
+                     allow_unicode=True, width=100000)
+
+
+def qos_yaml(profiles) -> str:
+    """The ``offered_qos_profiles`` string of an MCAP channel, as rosbag2's
+    serialize_rclcpp_qos_vector writes it (YAML sequence, no trailing newline)."""
+    return _dump([p.as_dict() for p in profiles]).rstrip('\n')
+
+
+def parse_qos(value) -> list[QosProfile]:
+    """offered_qos_profiles from a channel's YAML string or a metadata.yaml list."""
+    if value in (None, ''):
+        return []
+    if isinstance(value, str):
+        try:
+            value = yaml.safe_load(value)
+        except yaml.YAMLError as err:
+            raise BagError(f'offered_qos_profiles is not valid YAML: {err}') from None
+    if not isinstance(value, list):
+        raise BagError(f'offered_qos_profiles: expected a list, got {value!r}')
+    return [QosProfile.from_dict(d) for d in value]
+
+
+# --- topics ----------------------------------------------------------------------------
+
+@dataclass
+class TopicInfo:
+    """A topic of a bag: absolute name, type, QoS profiles offered when recorded."""
+
+    name: str
+    type: str
+    offered_qos: tuple = ()
+    type_hash: str = ''
+    serialization_format: str = 'cdr'
+    message_count: int = 0
+
+    def metadata_entry(self) -> dict:
+        return {'topic_metadata': {'name': self.name, 'type': self.type,
+                                   'serialization_format': self.serialization_format,
+                                   'offered_qos_profiles': [p.as_dict() for p in self.offered_qos],
+                                   'type_description_hash': self.type_hash},
+                'message_count': int(self.message_count)}
+
+
+def bag_metadata(topics, file_name: str, start_ns: int, end_ns: int, custom_data=None,
+                 ros_distro: str | None = None) -> dict:
+    """The ``rosbag2_bagfile_information`` mapping (version 9, keys in rosbag2's order)."""
+    count = sum(t.message_count for t in topics)
+    start = start_ns if count else 0
+    duration = end_ns - start_ns if count else 0
+    return {
+        'version': METADATA_VERSION,
+        'storage_identifier': 'mcap',
+        'duration': {'nanoseconds': int(duration)},
+        'starting_time': {'nanoseconds_since_epoch': int(start)},
+        'message_count': int(count),
+        'topics_with_message_count': [t.metadata_entry() for t in topics],
+        'compression_format': '',
+        'compression_mode': '',
+        'relative_file_paths': [file_name],
+        'files': [{'path': file_name, 'starting_time': {'nanoseconds_since_epoch': int(start)},
+                   'duration': {'nanoseconds': int(duration)}, 'message_count': int(count)}],
+        'custom_data': dict(custom_data) if custom_data else None,
+        'ros_distro': ros_distro or os.environ.get('ROS_DISTRO') or 'jazzy',
+    }
+
+
+def _write_text_atomic(path: pathlib.Path, text: str, fsync: bool = False):
+    tmp = path.with_name(path.name + '.tmp')
+    with open(tmp, 'w', encoding='utf-8') as fh:
+        fh.write(text)
+        if fsync:
+            fh.flush()
+            os.fsync(fh.fileno())
+    os.replace(tmp, path)
+
+
+def mcap_name(path) -> str:
+    """The MCAP file name rosbag2 uses in bag directory ``path``: <name>_0.mcap."""
+    return pathlib.Path(path).name + '_0.mcap'
+
+
+# --- writer ----------------------------------------------------------------------------
+
+class _Sink:
+    """Append-only output for mcap's Writer without a user-space buffer: each write (a
+    whole number of records) goes to the OS at once, so a killed process keeps it.
+    ``committed`` is the end of the last write that completed."""
+
+    def __init__(self, path: pathlib.Path, fsync: bool = False):
+        self.path = path
+        self.fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_EXCL | getattr(os, 'O_BINARY', 0), 0o644)
+        self.committed = 0
+        self.fsync = fsync
+
+    def write(self, data) -> int:
+        view = memoryview(data)
+        done = 0
+        while done < len(view):
+            done += os.write(self.fd, view[done:])
+        self.committed += done
+        return done
+
+    def tell(self) -> int:
+        return self.committed
+
+    def flush(self):
+        if self.fsync:
+            os.fsync(self.fd)
+
+    def close(self):
+        if self.fd is not None:
+            os.close(self.fd)
+            self.fd = None
+
+
+def _describe(err: OSError) -> str:
+    if err.errno in (errno.ENOSPC, errno.EDQUOT, errno.EFBIG):
+        return f'{err.strerror} (no space left for the bag)'
+    return err.strerror or str(err)
+
+
+class BagWriter:
+    """Write a rosbag2 bag (module docstring).
+
+    Parameters
+    ----------
+    path : directory to create; an existing path is refused (:class:`BagExistsError`)
+    chunk_size : uncompressed bytes per chunk (a crash loses at most one chunk)
+    compression : 'zstd', 'lz4' or 'none'
+    attachments : {name: (media_type, bytes)} written right after the MCAP header
+    custom_data : str -> str entries for metadata.yaml's ``custom_data``
+    fsync : fsync after each flush and at close (survives power loss, slower)
+
+    Use as a context manager, or call :meth:`close`.  Messages are written in the order
+    given; log times need not be monotonic.
+    """
+
+    def __init__(self, path, chunk_size: int = DEFAULT_CHUNK_SIZE, compression: str = 'zstd',
+                 attachments: dict | None = None, custom_data: dict | None = None, fsync: bool = False,
+                 ros_distro: str | None = None):
+        self.path = pathlib.Path(path)
+        if os.path.lexists(self.path):
+            raise BagExistsError(f'{self.path}: already exists; refusing to overwrite a bag '
+                                 '(choose another path or remove it)')
+        comp = {'zstd': CompressionType.ZSTD, 'lz4': CompressionType.LZ4, 'none': CompressionType.NONE}
+        if compression not in comp:
+            raise BagError(f'compression {compression!r}: expected one of {", ".join(comp)}')
+        if not (isinstance(chunk_size, int) and chunk_size > 0):
+            raise BagError(f'chunk_size = {chunk_size!r}: expected a positive number of bytes')
+        try:
+            self.path.mkdir(parents=True)
+        except OSError as err:
+            raise BagError(f'{self.path}: cannot create the bag directory: {err.strerror}') from None
+        self.file_name = mcap_name(self.path)
+        self.mcap_path = self.path / self.file_name
+        self.custom_data = dict(custom_data or {})
+        self.ros_distro = ros_distro
+        self._sink = _Sink(self.mcap_path, fsync)
+        self._writer = Writer(self._sink, chunk_size=chunk_size, compression=comp[compression],
+                              index_types=IndexType.ALL, repeat_channels=True, repeat_schemas=True,
+                              use_chunking=True, use_statistics=True, use_summary_offsets=True,
+                              enable_crcs=True)
+        self._topics: dict[str, TopicInfo] = {}
+        self._channel: dict[str, int] = {}
+        self._schema: dict[str, int] = {}
+        self._start = None
+        self._end = None
+        self.closed = False
+        self.failed: BagWriteError | None = None
+        self._guard(self._writer.start, 'ros2', f'{LIBRARY}; mcap-python')
+        for name, (media_type, data) in (attachments or {}).items():
+            self._guard(self._writer.add_attachment, time.time_ns(), 0, name, media_type, bytes(data))
+            if name == SCENARIO_ATTACHMENT:
+                self.custom_data.setdefault('esdi_ros.scenario', SCENARIO_ATTACHMENT)
+                _write_text_atomic(self.path / SCENARIO_ATTACHMENT, bytes(data).decode('utf-8'))
+
+    # -- topics and messages ---------------------------------------------------------------
+    @property
+    def topics(self) -> dict:
+        return self._topics
+
+    @property
+    def message_count(self) -> int:
+        return sum(t.message_count for t in self._topics.values())
+
+    def add_topic(self, name: str, type_name: str, offered_qos=(QosProfile(),), type_hash: str | None = None,
+                  msgdef: str | None = None) -> TopicInfo:
+        """Register a topic (absolute name) of a message type; the schema is the installed
+        definition unless ``msgdef`` is given.  Registering a topic again is a no-op."""
+        if name in self._topics:
+            if self._topics[name].type != type_name:
+                raise BagError(f'topic {name}: registered as {self._topics[name].type}, not {type_name}')
+            return self._topics[name]
+        if type_name not in self._schema:
+            text = msgdef if msgdef is not None else cdr.message_definition(type_name)
+            self._schema[type_name] = self._guard(self._writer.register_schema, type_name, 'ros2msg',
+                                                  text.encode('utf-8'))
+        info = TopicInfo(name, type_name, tuple(offered_qos),
+                         cdr.type_hash(type_name) if type_hash is None else type_hash)
+        self._channel[name] = self._guard(
+            self._writer.register_channel, name, 'cdr', self._schema[type_name],
+            {'offered_qos_profiles': qos_yaml(info.offered_qos), 'topic_type_hash': info.type_hash})
+        self._topics[name] = info
+        return info
+
+    def write(self, topic: str, log_time: int, data, publish_time: int | None = None, sequence: int = 0):
+        """Append one serialized message; times in ns (log time: simulated time)."""
+        try:
+            channel = self._channel[topic]
+        except KeyError:
+            raise BagError(f'topic {topic}: not registered with add_topic') from None
+        log_time = int(log_time)
+        if log_time < 0:
+            raise BagError(f'topic {topic}: log time {log_time} ns is negative')
+        self._guard(self._writer.add_message, channel, log_time, data,
+                    log_time if publish_time is None else int(publish_time), int(sequence) & 0xFFFFFFFF)
+        self._topics[topic].message_count += 1
+        self._start = log_time if self._start is None else min(self._start, log_time)
+        self._end = log_time if self._end is None else max(self._end, log_time)
+
+    def flush(self):
+        """Finish the chunk being filled and hand it to the OS (what a crash keeps)."""
+        self._guard(self._writer.flush)
+
+    def metadata(self) -> dict:
+        return bag_metadata(list(self._topics.values()), self.file_name, self._start or 0, self._end or 0,
+                            self.custom_data, self.ros_distro)
+
+    def close(self) -> dict:
+        """Finish the MCAP file (last chunk, summary) and write metadata.yaml; idempotent."""
+        if self.closed:
+            return self.metadata()
+        meta = self.metadata()
+        try:
+            if self.failed is None:
+                self._guard(self._writer.add_metadata, 'rosbag2', {'serialized_metadata': _dump(meta)})
+                self._guard(self._writer.finish)
+                self._sink.flush()
+        finally:
+            self.closed = True
+            self._sink.close()
+        try:
+            _write_text_atomic(self.path / METADATA_FILE, _dump({'rosbag2_bagfile_information': meta}),
+                               self._sink.fsync)
+        except OSError as err:
+            raise BagWriteError(f'{self.path / METADATA_FILE}: cannot write: {_describe(err)}; the MCAP '
+                                'file is complete (esdi bag repair writes metadata.yaml later)') from None
+        return meta
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        if not self.closed:
+            try:
+                self.close()
+            except BagWriteError:
+                if exc[0] is None:
+                    raise
+        return False
+
+    def _guard(self, fn, *args):
+        if self.failed is not None:
+            raise self.failed
+        try:
+            return fn(*args)
+        except OSError as err:
+            self.failed = BagWriteError(
+                f'{self.mcap_path}: write failed: {_describe(err)}; the bag holds the '
+                f'{self.message_count} messages written before (every finished chunk)')
+            self._salvage()
+            raise self.failed from None
+
+    def _salvage(self):
+        """After a write error: cut the torn record and try to finish the file in place."""
+        self.closed = True
+        fd, self._sink.fd = self._sink.fd, None
+        try:
+            os.ftruncate(fd, self._sink.committed)
+        except OSError:
+            pass
+        finally:
+            os.close(fd)
+        try:
+            repair(self.path, custom_data=self.custom_data)
+        except (BagError, OSError):
+            pass                       # no space even for the summary: esdi bag repair later
+
+
+# --- scanning (reading without relying on the summary) -----------------------------------
+
+@dataclass
+class _ChunkInfo:
+    offset: int
+    length: int
+    chunk: Chunk
+    records: list
+    index_offsets: dict = field(default_factory=dict)
+    index_length: int = 0
+
+
+@dataclass
+class Scan:
+    """What a linear pass over an MCAP file finds.  ``good_end`` is the end of the last
+    complete record of the data section; ``complete`` whether a footer was reached."""
+
+    header: Header | None = None
+    schemas: dict = field(default_factory=dict)
+    channels: dict = field(default_factory=dict)
+    chunks: list = field(default_factory=list)
+    attachments: list = field(default_factory=list)       # (offset, length, Attachment)
+    metadata: list = field(default_factory=list)          # (offset, length, Metadata)
+    loose_messages: list = field(default_factory=list)    # messages outside chunks
+    good_end: int = 8
+    data_end: int | None = None
+    complete: bool = False
+    size: int = 0
+    problem: str = ''
+
+    def messages(self):
+        """Every message, in file order."""
+        for c in self.chunks:
+            for r in c.records:
+                if isinstance(r, Message):
+                    yield r
+        yield from self.loose_messages
+
+
+def scan(path) -> Scan:
+    """Read an MCAP file record by record up to its footer or its first torn / corrupt
+    record (a crashed writer), decompressing every chunk."""
+    path = pathlib.Path(path)
+    try:
+        blob = path.read_bytes()
+    except OSError as err:
+        raise BagError(f'{path}: cannot read: {err.strerror}') from None
+    s = Scan(size=len(blob))
+    if blob[:8] != MAGIC:
+        raise BagError(f'{path}: not an MCAP file (bad magic {blob[:8]!r})')
+    pos = 8
+    n = len(blob)
+    while True:
+        if pos + 9 > n:
+            if pos < n:
+                s.problem = f'torn record at byte {pos} ({n - pos} bytes)'
+            break
+        opcode = blob[pos]
+        length = int.from_bytes(blob[pos + 1:pos + 9], 'little')
+        body_start, end = pos + 9, pos + 9 + length
+        if end > n:
+            s.problem = f'torn record (opcode 0x{opcode:02x}) at byte {pos}: {n - pos} of {9 + length} bytes'
+            break
+        stream = ReadDataStream(io.BytesIO(blob[body_start:end]))
+        try:
+            if opcode == Opcode.HEADER:
+                s.header = Header.read(stream)
+            elif opcode == Opcode.SCHEMA:
+                r = Schema.read(stream)
+                s.schemas[r.id] = r
+            elif opcode == Opcode.CHANNEL:
+                r = Channel.read(stream)
+                s.channels[r.id] = r
+            elif opcode == Opcode.MESSAGE:
+                s.loose_messages.append(Message.read(stream, length))
+            elif opcode == Opcode.CHUNK:
+                chunk = Chunk.read(stream)
+                records = breakup_chunk(chunk, validate_crc=chunk.uncompressed_crc != 0)
+                for r in records:
+                    if isinstance(r, Schema):
+                        s.schemas[r.id] = r
+                    elif isinstance(r, Channel):
+                        s.channels[r.id] = r
+                s.chunks.append(_ChunkInfo(pos, end - pos, chunk, records))
+            elif opcode == Opcode.MESSAGE_INDEX:
+                r = MessageIndex.read(stream)
+                if s.chunks:
+                    c = s.chunks[-1]
+                    c.index_offsets[r.channel_id] = pos
+                    c.index_length = end - (c.offset + c.length)
+            elif opcode == Opcode.ATTACHMENT:
+                s.attachments.append((pos, end - pos, Attachment.read(stream)))
+            elif opcode == Opcode.METADATA:
+                s.metadata.append((pos, end - pos, Metadata.read(stream)))
+            elif opcode == Opcode.DATA_END:
+                s.data_end = pos
+                s.good_end = end
+                pos = end
+                break
+            elif opcode == Opcode.FOOTER:
+                s.complete = True
+                break
+        except Exception as err:              # corrupt body (CRC, decompression, truncation)
+            s.problem = f'corrupt record (opcode 0x{opcode:02x}) at byte {pos}: {err}'
+            break
+        pos = end
+        s.good_end = end
+    if s.data_end is not None:
+        # a finished data section: the summary and footer follow
+        s.complete = blob.endswith(MAGIC) and len(blob) >= s.good_end + 37 + 8
+    return s
+
+
+def topics_of(s: Scan) -> dict:
+    """{topic: TopicInfo} of a scan, with the message counts the file holds."""
+    topics, by_channel = {}, {}
+    for cid, ch in sorted(s.channels.items()):
+        sch = s.schemas.get(ch.schema_id)
+        info = TopicInfo(ch.topic, sch.name if sch else '', tuple(parse_qos(ch.metadata.get('offered_qos_profiles'))),
+                         ch.metadata.get('topic_type_hash', ''), ch.message_encoding)
+        topics[ch.topic] = info
+        by_channel[cid] = info
+    for m in s.messages():
+        if m.channel_id in by_channel:
+            by_channel[m.channel_id].message_count += 1
+    return topics, by_channel
+
+
+def _chunk_message_index(c: _ChunkInfo) -> dict:
+    """{channel: [(log_time, offset in the uncompressed chunk)]} by walking the chunk."""
+    from mcap.stream_reader import get_chunk_data_stream
+    stream, n = get_chunk_data_stream(c.chunk)
+    data = stream.read(n)
+    out = defaultdict(list)
+    pos = 0
+    while pos + 9 <= n:
+        opcode, length = data[pos], int.from_bytes(data[pos + 1:pos + 9], 'little')
+        if opcode == Opcode.MESSAGE:
+            cid = int.from_bytes(data[pos + 9:pos + 11], 'little')
+            out[cid].append((int.from_bytes(data[pos + 15:pos + 23], 'little'), pos))
+        pos += 9 + length
+    return out
+
+
+def _finish_in_place(path: pathlib.Path, s: Scan, rosbag2_metadata: str):
+    """Cut the file after its last complete data record and append what a finished file
+    has after it: the ``rosbag2`` Metadata record, DataEnd, the summary section (schemas,
+    channels, statistics, chunk / attachment / metadata indexes, summary offsets) and the
+    footer.  A chunk whose message indexes are torn gets them rebuilt."""
+    last = s.chunks[-1] if s.chunks else None
+    cut = s.good_end
+    rebuild = False
+    if last is not None and s.good_end == last.offset + last.length + last.index_length:
+        have = {r.channel_id for r in last.records if isinstance(r, Message)}
+        rebuild = set(last.index_offsets) != have
+        if rebuild:
+            cut = last.offset + last.length
+    with open(path, 'r+b') as fh:
+        try:
+            _append_summary(fh, s, cut, last if rebuild else None, rosbag2_metadata)
+        except BaseException:
+            fh.truncate(cut)
+            raise
+
+
+def _append_summary(fh, s: Scan, cut: int, rebuild: _ChunkInfo | None, rosbag2_metadata: str):
+    fh.truncate(cut)
+    fh.seek(cut)
+    b = RecordBuilder()
+    if rebuild is not None:
+        rebuild.index_offsets = {}
+        for cid, recs in sorted(_chunk_message_index(rebuild).items()):
+            rebuild.index_offsets[cid] = cut + b.count
+            MessageIndex(cid, recs).write(b)
+        rebuild.index_length = b.count
+    metadata = list(s.metadata)
+    if rosbag2_metadata and not any(m.name == 'rosbag2' for _, _, m in metadata):
+        start = cut + b.count
+        rec = Metadata(name='rosbag2', metadata={'serialized_metadata': rosbag2_metadata})
+        rec.write(b)
+        metadata.append((start, cut + b.count - start, rec))
+    counts = defaultdict(int)
+    times = []
+    for m in s.messages():
+        counts[m.channel_id] += 1
+        times.append(m.log_time)
+    stats = Statistics(attachment_count=len(s.attachments), channel_count=len(s.channels),
+                       channel_message_counts=counts, chunk_count=len(s.chunks), message_count=len(times),
+                       message_end_time=max(times, default=0), message_start_time=min(times, default=0),
+                       metadata_count=len(metadata), schema_count=len(s.schemas))
+    DataEnd(0).write(b)
+    head = b.end()
+    summary_start = cut + len(head)
+    sb = RecordBuilder()
+    groups = []
+
+    def group(opcode, records):
+        start = sb.count
+        for r in records:
+            r.write(sb)
+        groups.append(SummaryOffset(opcode, summary_start + start, sb.count - start))
+    group(Opcode.SCHEMA, s.schemas.values())
+    group(Opcode.CHANNEL, s.channels.values())
+    group(Opcode.STATISTICS, [stats])
+    group(Opcode.CHUNK_INDEX, [ChunkIndex(
+        message_start_time=c.chunk.message_start_time, message_end_time=c.chunk.message_end_time,
+        chunk_start_offset=c.offset, chunk_length=c.length, message_index_offsets=c.index_offsets,
+        message_index_length=c.index_length, compression=c.chunk.compression,
+        compressed_size=len(c.chunk.data), uncompressed_size=c.chunk.uncompressed_size) for c in s.chunks])
+    group(Opcode.ATTACHMENT_INDEX, [AttachmentIndex(
+        offset=o, length=n, create_time=a.create_time, log_time=a.log_time, data_size=len(a.data),
+        name=a.name, media_type=a.media_type) for o, n, a in s.attachments])
+    group(Opcode.METADATA_INDEX, [MetadataIndex(offset=o, length=n, name=m.name) for o, n, m in metadata])
+    offsets_start = summary_start + sb.count
+    for g in groups:
+        g.write(sb)
+    summary = sb.end()
+    crc = zlib.crc32(summary)
+    crc = zlib.crc32(bytes([Opcode.FOOTER]) + (20).to_bytes(8, 'little') + summary_start.to_bytes(8, 'little')
+                     + offsets_start.to_bytes(8, 'little'), crc)
+    fb = RecordBuilder()
+    Footer(summary_start=summary_start, summary_offset_start=offsets_start, summary_crc=crc).write(fb)
+    fh.write(head + summary + fb.end() + MAGIC)
+    fh.flush()
+    os.fsync(fh.fileno())
+
+
+@dataclass
+class RepairReport:
+    path: str
+    mcap: str
+    messages: int
+    chunks: int
+    cut_bytes: int
+    was_complete: bool
+    metadata_written: bool
+    problem: str = ''
+
+    def __str__(self):
+        if self.was_complete and not self.metadata_written:
+            return f'{self.path}: complete, nothing to repair ({self.messages} messages)'
+        what = []
+        if not self.was_complete:
+            what.append(f'finished {self.mcap} in place ({self.chunks} chunks, {self.messages} messages'
+                        + (f'; cut a torn tail of {self.cut_bytes} bytes' if self.cut_bytes else '') + ')')
+        if self.metadata_written:
+            what.append(f'wrote {METADATA_FILE}')
+        return f'{self.path}: ' + '; '.join(what)
+
+
+def _locate(path) -> tuple[pathlib.Path, pathlib.Path | None]:
+    """(bag directory or None for a bare file, mcap file) of a bag path."""
+    p = pathlib.Path(path)
+    if p.is_dir():
+        meta = p / METADATA_FILE
+        if meta.is_file():
+            try:
+                info = yaml.safe_load(meta.read_text(encoding='utf-8'))['rosbag2_bagfile_information']
+                files = info['relative_file_paths']
+            except (OSError, yaml.YAMLError, KeyError, TypeError):
+                files = None
+            if files:
+                if len(files) != 1:
+                    raise BagError(f'{p}: bags split into several files are not supported ({len(files)} files)')
+                return p, p / files[0]
+        cands = sorted(p.glob('*.mcap'))
+        if not cands:
+            raise BagError(f'{p}: no .mcap file in this directory (not a bag?)')
+        if len(cands) > 1:
+            raise BagError(f'{p}: several .mcap files ({", ".join(c.name for c in cands)}); '
+                           'bags split into several files are not supported')
+        return p, cands[0]
+    if p.is_file():
+        return None, p
+    raise BagError(f'{p}: no such bag (expected a bag directory or an .mcap file)')
+
+
+def repair(path, custom_data=None) -> RepairReport:
+    """Make a bag that a crashed or killed writer left readable by any tool: finish the
+    MCAP file in place if it has no summary, and write metadata.yaml if it is missing.
+    A complete bag is left untouched.  ``custom_data`` for metadata.yaml defaults to
+    naming the scenario attachment if there is one."""
+    bag_dir, mcap_path = _locate(path)
+    s = scan(mcap_path)
+    if s.header is None:
+        raise BagError(f'{mcap_path}: no complete MCAP header; nothing to recover')
+    topics, _ = topics_of(s)
+    times = [m.log_time for m in s.messages()]
+    if custom_data is None and any(a.name == SCENARIO_ATTACHMENT for _, _, a in s.attachments):
+        custom_data = {'esdi_ros.scenario': SCENARIO_ATTACHMENT}
+    meta = bag_metadata(list(topics.values()), mcap_path.name, min(times, default=0), max(times, default=0),
+                        custom_data)
+    if not s.complete:
+        _finish_in_place(mcap_path, s, _dump(meta))
+    wrote = False
+    if bag_dir is not None and not (bag_dir / METADATA_FILE).is_file():
+        _write_text_atomic(bag_dir / METADATA_FILE, _dump({'rosbag2_bagfile_information': meta}))
+        wrote = True
+    return RepairReport(str(path), mcap_path.name, len(times), len(s.chunks),
+                        0 if s.complete else s.size - s.good_end, s.complete, wrote, s.problem)
+
+
+# --- reader ----------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class BagMessage:
+    """One message: absolute topic name, log time (ns, simulated), publish time (ns),
+    the publisher's sequence number and the serialized CDR bytes."""
+
+    topic: str
+    log_time: int
+    publish_time: int
+    sequence: int
+    data: bytes
+
+
+class BagReader:
+    """Read a bag directory (or a bare .mcap file), complete or left by a crash.
+
+    ``topics``: {name: TopicInfo} with message counts from the file itself;
+    ``messages(topics)``: messages in log-time order (ties in file order, which is the
+    order they were received); ``scenario_yaml``: the stored scenario or None;
+    ``complete``: whether the MCAP file was finished; ``notes``: what was recovered;
+    ``metadata``: metadata.yaml's mapping (None if missing).
+    """
+
+    def __init__(self, path):
+        self.path = pathlib.Path(path)
+        self.bag_dir, self.mcap_path = _locate(path)
+        s = scan(self.mcap_path)
+        self._scan = s
+        self.complete = s.complete
+        self.header = s.header
+        self.notes = []
+        if s.header is None or s.header.profile != 'ros2':
+            raise BagError(f'{self.mcap_path}: MCAP profile is '
+                           f'{s.header.profile if s.header else "missing"!r}, expected ros2')
+        if not s.complete:
+            self.notes.append(f'the MCAP file was not finished (crashed writer?): read {len(s.chunks)} '
+                              f'complete chunks' + (f'; {s.problem}' if s.problem else '')
+                              + '; run `esdi bag repair` to make it readable by other tools')
+        self.metadata = None
+        if self.bag_dir is not None:
+            meta = self.bag_dir / METADATA_FILE
+            if meta.is_file():
+                try:
+                    self.metadata = yaml.safe_load(meta.read_text(encoding='utf-8'))['rosbag2_bagfile_information']
+                except (yaml.YAMLError, KeyError, TypeError) as err:
+                    raise BagError(f'{meta}: not a rosbag2 metadata file ({err})') from None
+            else:
+                self.notes.append(f'{METADATA_FILE} is missing')
+        self.topics, self._by_channel = topics_of(s)
+        msgs = list(s.messages())
+        for m in msgs:
+            if m.channel_id not in self._by_channel:
+                raise BagError(f'{self.mcap_path}: message on unknown channel {m.channel_id}')
+        msgs.sort(key=lambda m: m.log_time)           # stable: ties stay in file order
+        self._messages = msgs
+        self.start_time = msgs[0].log_time if msgs else 0
+        self.end_time = msgs[-1].log_time if msgs else 0
+        self.attachments = {a.name: a for _, _, a in s.attachments}
+        self.mcap_metadata = {m.name: m.metadata for _, _, m in s.metadata}
+
+    @property
+    def message_count(self) -> int:
+        return len(self._messages)
+
+    def schema_text(self, topic: str) -> str:
+        for ch in self._scan.channels.values():
+            if ch.topic == topic:
+                return self._scan.schemas[ch.schema_id].data.decode('utf-8')
+        raise BagError(f'{self.path}: no topic {topic}')
+
+    @property
+    def scenario_yaml(self) -> str | None:
+        a = self.attachments.get(SCENARIO_ATTACHMENT)
+        if a is not None:
+            return a.data.decode('utf-8')
+        if self.bag_dir is not None and (self.bag_dir / SCENARIO_ATTACHMENT).is_file():
+            return (self.bag_dir / SCENARIO_ATTACHMENT).read_text(encoding='utf-8')
+        return None
+
+    def messages(self, topics=None):
+        """BagMessages in log-time order, optionally only of ``topics`` (names)."""
+        want = None if topics is None else set(topics)
+        for m in self._messages:
+            info = self._by_channel[m.channel_id]
+            if want is None or info.name in want:
+                yield BagMessage(info.name, m.log_time, m.publish_time, m.sequence, m.data)
+
+    def topic_messages(self, topic: str) -> list:
+        return list(self.messages([topic]))
+
+
+def rewrite(src: BagReader, dst_path, messages, **kw) -> dict:
+    """Write ``messages`` (BagMessages) to a new bag with ``src``'s topics, QoS,
+    schemas and scenario."""
+    att = {}
+    if src.scenario_yaml is not None:
+        att[SCENARIO_ATTACHMENT] = ('application/yaml', src.scenario_yaml.encode('utf-8'))
+    with BagWriter(dst_path, attachments=att, **kw) as w:
+        for name, t in src.topics.items():
+            w.add_topic(name, t.type, t.offered_qos, t.type_hash, src.schema_text(name))
+        for m in messages:
+            w.write(m.topic, m.log_time, m.data, m.publish_time, m.sequence)
+    return w.metadata()
+
+
+__all__ = ['BagError', 'BagExistsError', 'BagWriteError', 'BagMessage', 'BagReader', 'BagWriter',
+           'QosProfile', 'TopicInfo', 'bag_metadata', 'parse_qos', 'qos_yaml', 'repair', 'scan', 'rewrite']
