@@ -77,6 +77,11 @@ class PlantStep:
         hold = Hold(self.damping / self.mass, self.h)
         object.__setattr__(self, '_c', (hold.decay, hold.phi1, hold.phi2, 1.0 / self.mass))
 
+    @property
+    def coefficients(self):
+        """(e^{-kappa h/m}, phi1, phi2, 1/m) of the exact step (module docstring)."""
+        return self._c
+
     def __call__(self, q, v, f):
         decay, phi1, phi2, inv_m = self._c
         g = np.multiply(f, inv_m)
@@ -171,6 +176,12 @@ class ForceLaw:
         f = scale mu/eps^2 u'' + c T/(scale A) y_hp |u'| nu, as for a batch of disk radii.
         """
         ff, nrm = self.terms(t)
+        return self.combine(ff, nrm, y_hp, scale)
+
+    def combine(self, ff, nrm, y_hp, scale=1.0):
+        """The force from the two dither terms (ff, nrm) = :meth:`terms` at t:
+        f = scale ff + (c T / A) y_hp / scale nrm.  ``force(t, ...)`` is
+        ``combine(*terms(t), ...)``; a batch run precomputes ``terms`` for many t at once."""
         y_hp = np.asarray(y_hp, dtype=float)
         scale = np.asarray(scale, dtype=float)
         return scale[..., None] * ff + (self._gain * y_hp / scale)[..., None] * nrm
@@ -202,6 +213,11 @@ class SisoStep:
         e = expm(aug * self.h)
         object.__setattr__(self, '_phi', e[:2, :2].copy())
         object.__setattr__(self, '_gamma', e[:2, 2].copy())
+
+    @property
+    def matrices(self):
+        """(Phi, Gamma): x_{k+1} = Phi x_k + Gamma theta_k, Phi (2, 2), Gamma (2,)."""
+        return self._phi, self._gamma
 
     def __call__(self, x, theta):
         return x @ self._phi.T + np.asarray(theta, dtype=float)[..., None] * self._gamma
@@ -236,6 +252,11 @@ class EsControllerStep:
         hold = Hold(self.omega_l, self.h)
         object.__setattr__(self, '_c', (hold.decay, hold.phi1, hold.phi2,
                                         float(np.exp(-self.decay_rate * self.h))))
+
+    @property
+    def coefficients(self):
+        """(e^{-omega_l h}, phi1, phi2, e^{-decay_rate h}) of the exact step."""
+        return self._c
 
     def theta(self, t, theta_hat, a):
         """theta = theta_hat + a sin(eps t), the plant's set-point at t (eq. 6a)."""

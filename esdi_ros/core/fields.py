@@ -10,6 +10,7 @@ file's ``field.type`` and ``field.*`` keys do.
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Callable, ClassVar
 
@@ -30,6 +31,13 @@ class Field:
 
     def grad(self, q):
         raise NotImplementedError
+
+    def psi_point(self, q) -> float:
+        """psi at one point q (a sequence of ``dim`` floats) as a Python float.
+
+        The same formula as :meth:`psi` in scalar arithmetic (no numpy call overhead): what
+        a sensor computes per sample.  Agrees with :meth:`psi` to rounding (tested)."""
+        return float(self.psi(np.asarray(q, dtype=float)))
 
     def hessian(self, q, step=1e-5):
         """Hessian by central differences of :meth:`grad`, shape ``(..., dim, dim)``."""
@@ -88,8 +96,15 @@ class PaperField2D(Field):
     def psi(self, q):
         q = self._check(q)
         k = self.wavenumber
-        envelope = np.exp(-np.sum(q * q, axis=-1) / self.length**2)
-        return (self.base + self.ripple * (np.cos(k * q[..., 0]) + np.cos(k * q[..., 1]))) * envelope
+        x, y = q[..., 0], q[..., 1]
+        envelope = np.exp(-(x * x + y * y) / self.length**2)
+        return (self.base + self.ripple * (np.cos(k * x) + np.cos(k * y))) * envelope
+
+    def psi_point(self, q) -> float:
+        x, y = float(q[0]), float(q[1])
+        k = self.wavenumber
+        return ((self.base + self.ripple * (math.cos(k * x) + math.cos(k * y)))
+                * math.exp(-(x * x + y * y) / self.length**2))
 
     def grad(self, q):
         q = self._check(q)
@@ -132,6 +147,14 @@ class Polynomial1D(Field):
     def grad(self, q):
         q = self._check(q)
         return P.polyval(q[..., 0], P.polyder(self.coefficients))[..., None]
+
+    def psi_point(self, q) -> float:
+        x = float(q[0])
+        c = self.coefficients
+        acc = c[-1]                                   # Horner, in the order of P.polyval
+        for cj in c[-2::-1]:
+            acc = cj + acc * x
+        return acc
 
     def critical_points(self):
         """Real roots of psi' (sorted)."""

@@ -108,21 +108,20 @@ def _steps(sc: Scenario, duration):
 
 # --- source seeking --------------------------------------------------------------
 
-def run_digital(sc: Scenario, duration: float | None = None) -> Trajectory:
-    """The node graph's digital loop (module docstring of :mod:`esdi_ros.core.digital`)."""
+def run_digital(sc: Scenario, duration: float | None = None, per_node: bool = False) -> Trajectory:
+    """The node graph's digital loop (module docstring of :mod:`esdi_ros.core.digital`).
+
+    ``per_node=True`` calls each node's step function once per sample, exactly as the
+    graph does.  The default computes the same steps faster: the known functions of time
+    (``ForceLaw.terms``, the dither of eq. 21) are evaluated for all t_k in one vectorized
+    call, psi by ``Field.psi_point`` and the plant / filter steps with the coefficients of
+    ``PlantStep`` and ``highpass_decay`` in scalar arithmetic.  Both agree to rounding
+    (~1e-13 m; test_simulate.py checks 1e-12)."""
     if sc.graph == 'classical_es':
-        return run_es_digital(sc, duration)
-    n = _steps(sc, duration)
-    h = sc.h
-    field, law, plant = sc.field(), sc.force_law(), sc.plant_step()
-    hp = sc.node('highpass')
-    decay = digital.highpass_decay(hp['omega_h'], h)
-    noise = SensorNoise.from_params(sc.node('sensor'))
-    p0 = sc.node('plant')
-    q = np.array(p0['initial_position'], dtype=float)
-    v = np.array(p0['initial_velocity'], dtype=float)
-    eta = float(hp['eta0'])
-    t = np.arange(n) * h
+        return run_es_digital(sc, duration, per_node)
+    n, t, field, law, plant, decay, noise, q, v, eta = _digital_setup(sc, duration)
+    if not per_node:
+        return _run_digital_fast(sc, t, field, law, plant, decay, noise, q, v, eta)
     Q, V, F = np.empty((n, 2)), np.empty((n, 2)), np.empty((n, 2))
     Y, E = np.empty(n), np.empty(n)
     for k in range(n):
@@ -133,6 +132,44 @@ def run_digital(sc: Scenario, duration: float | None = None) -> Trajectory:
         eta = digital.highpass_step(eta, y, decay)
     return Trajectory(t, {'q': Q, 'v': V, 'y': Y, 'eta': E, 'y_hp': Y - E, 'f': F}, sc, 'digital',
                       {'q': q, 'v': v, 'eta': eta})
+
+
+def _digital_setup(sc: Scenario, duration):
+    n = _steps(sc, duration)
+    hp, p0 = sc.node('highpass'), sc.node('plant')
+    return (n, np.arange(n) * sc.h, sc.field(), sc.force_law(), sc.plant_step(),
+            digital.highpass_decay(hp['omega_h'], sc.h), SensorNoise.from_params(sc.node('sensor')),
+            np.array(p0['initial_position'], dtype=float), np.array(p0['initial_velocity'], dtype=float),
+            float(hp['eta0']))
+
+
+def _run_digital_fast(sc, t, field, law, plant, decay, noise, q, v, eta) -> Trajectory:
+    n = len(t)
+    noisy = noise.std > 0
+    q1, q2 = (float(x) for x in q)
+    v1, v2 = (float(x) for x in v)
+    ff, nrm = law.terms(t)                       # (n, 2) each: f_k = ff_k + gain y_hp,k nrm_k
+    ff1, ff2, n1, n2 = (a.tolist() for a in (ff[:, 0], ff[:, 1], nrm[:, 0], nrm[:, 1]))
+    gain = law.gain
+    pdecay, phi1, phi2, inv_m = plant.coefficients
+    psi = field.psi_point
+    Q1, Q2, V1, V2, Y, E, F1, F2 = ([0.0] * n for _ in range(8))
+    for k in range(n):
+        y = psi((q1, q2))
+        if noisy:
+            y += noise.sample()
+        g = gain * (y - eta)
+        f1 = ff1[k] + g * n1[k]
+        f2 = ff2[k] + g * n2[k]
+        Q1[k], Q2[k], V1[k], V2[k], Y[k], E[k], F1[k], F2[k] = q1, q2, v1, v2, y, eta, f1, f2
+        g1, g2 = f1 * inv_m, f2 * inv_m
+        q1, q2 = q1 + phi1 * v1 + phi2 * g1, q2 + phi1 * v2 + phi2 * g2
+        v1, v2 = pdecay * v1 + phi1 * g1, pdecay * v2 + phi1 * g2
+        eta = decay * eta + (1.0 - decay) * y    # digital.highpass_step
+    Y, E = np.array(Y), np.array(E)
+    return Trajectory(t, {'q': np.c_[Q1, Q2], 'v': np.c_[V1, V2], 'y': Y, 'eta': E, 'y_hp': Y - E,
+                          'f': np.c_[F1, F2]}, sc, 'digital',
+                      {'q': np.array([q1, q2]), 'v': np.array([v1, v2]), 'eta': eta})
 
 
 def _source_seeking_setup(sc):
@@ -246,12 +283,19 @@ def run_batch(sc: Scenario, initial_positions=None, scales=None, duration: float
     if progress:
         from tqdm import tqdm
         bar = tqdm(total=n, unit='step', desc=f'batch of {b}', mininterval=0.5)
+    # q, v in Fortran order: q[:, 0] and q[:, 1] are contiguous for psi's cos(k q_i)
+    q, v = np.asfortranarray(q), np.asfortranarray(v)
+    ones = bool(np.all(s == 1.0))
+    chunk = 2048                    # the dither terms for `chunk` samples at once (same values)
     for k in range(n):
+        j = k % chunk
+        if j == 0:
+            ff, nrm = law.terms(np.arange(k, min(n, k + chunk)) * h)
         if k >= start:
             acc += q
-            acc2 += np.einsum('bi,bi->b', q, q)
+            acc2 += q[:, 0] * q[:, 0] + q[:, 1] * q[:, 1]
         y = field.psi(q)
-        f = law.force(k * h, y - eta, s)
+        f = law.combine(ff[j], nrm[j], y - eta, 1.0 if ones else s)
         q, v = plant(q, v, f)
         eta = decay * eta + (1.0 - decay) * y
         if bar is not None and (k % 1000 == 999 or k == n - 1):
@@ -273,8 +317,14 @@ def _es_setup(sc):
     return p0, hp, c, decay_rate
 
 
-def run_es_digital(sc: Scenario, duration: float | None = None) -> Trajectory:
-    """The classical loop's digital version: siso_plant, highpass, es_controller nodes."""
+def run_es_digital(sc: Scenario, duration: float | None = None, per_node: bool = False) -> Trajectory:
+    """The classical loop's digital version: siso_plant, highpass, es_controller nodes.
+
+    ``per_node`` as in :func:`run_digital`: True calls the node step functions once per
+    sample; the default does the same arithmetic in scalar form with sin(eps t_k)
+    precomputed (agrees to rounding, tested)."""
+    if not per_node:
+        return _run_es_digital_fast(sc, duration)
     n = _steps(sc, duration)
     h = sc.h
     p0, hp, c, decay_rate = _es_setup(sc)
@@ -299,6 +349,40 @@ def run_es_digital(sc: Scenario, duration: float | None = None) -> Trajectory:
     out['x'] = X
     out['y_hp'] = out['y'] - out['eta']
     return Trajectory(t, out, sc, 'digital', {'x': x, 'theta_hat': th, 'xi': xi, 'a': a, 'eta': eta})
+
+
+def _run_es_digital_fast(sc: Scenario, duration) -> Trajectory:
+    n = _steps(sc, duration)
+    h = sc.h
+    p0, hp, c, decay_rate = _es_setup(sc)
+    psi = sc.field().psi_point
+    (p11, p12), (p21, p22) = digital.SisoStep(h).matrices[0].tolist()
+    g1, g2 = digital.SisoStep(h).matrices[1].tolist()
+    ctrl = digital.EsControllerStep(c['epsilon'], c['omega_l'], c['k'], h, decay_rate)
+    xdecay, phi1, phi2, a_decay = ctrl.coefficients
+    kgain, omega_l = ctrl.k, ctrl.omega_l
+    c1, c2 = digital.SISO_C.tolist()
+    decay = digital.highpass_decay(hp['omega_h'], h)
+    x1, x2 = (float(v) for v in p0['initial_state'])
+    th, xi, a, eta = float(c['theta_hat0']), float(c['xi0']), float(c['amplitude']), float(hp['eta0'])
+    t = np.arange(n) * h
+    sines = np.sin(ctrl.epsilon * t).tolist()
+    cols = {name: [0.0] * n for name in ('x1', 'x2', 'y', 'eta', 'theta', 'theta_hat', 'xi', 'a')}
+    X1, X2, Yl, El, TH, THH, XI, A = cols.values()
+    for k in range(n):
+        sk = sines[k]
+        y = psi((x1 * c1 + x2 * c2,))
+        theta = th + a * sk
+        X1[k], X2[k], Yl[k], El[k], TH[k], THH[k], XI[k], A[k] = x1, x2, y, eta, theta, th, xi, a
+        w = omega_l * ((y - eta) * a * sk)                       # EsControllerStep
+        th, xi, a = th + kgain * (phi1 * xi + phi2 * w), xdecay * xi + phi1 * w, a * a_decay
+        x1, x2 = x1 * p11 + x2 * p12 + theta * g1, x1 * p21 + x2 * p22 + theta * g2   # SisoStep
+        eta = decay * eta + (1.0 - decay) * y                    # highpass_step
+    out = {name: np.array(v) for name, v in cols.items() if name not in ('x1', 'x2')}
+    out['x'] = np.c_[X1, X2]
+    out['y_hp'] = out['y'] - out['eta']
+    return Trajectory(t, out, sc, 'digital', {'x': np.array([x1, x2]), 'theta_hat': th, 'xi': xi,
+                                              'a': a, 'eta': eta})
 
 
 def siso_s(x):
