@@ -588,9 +588,18 @@ def analyze_1d(field: Field, a: float, interval=None, n: int = 801) -> Landscape
         pb = pb_quad
         dpb = averaging.dpsi_bar_1d(field, a, theta)
         info = {}
-    cscale = float(np.max(np.abs(curv))) if len(curv) else 1.0
-    crit = [CriticalPoint(np.array([r]), classify([c, c], cscale or 1.0), float(v), np.array([c]), 0.0)
-            for r, v, c in zip(roots, values, curv)]
+    # kind from the sign change of psi_bar' across the root (also right for a degenerate
+    # root such as a triple one); the curvature is reported as the 'eigenvalue'
+    deriv = ((lambda s: P.polyval(s, d1)) if isinstance(field, Polynomial1D)
+             else (lambda s: averaging.dpsi_bar_1d(field, a, s)))
+    roots = np.asarray(roots, float)
+    gaps = np.diff(np.r_[-np.inf, roots, np.inf])
+    delta = np.minimum(1e-6 * (1 + np.abs(roots)), 0.25 * np.minimum(gaps[:-1], gaps[1:]))
+    left, right = np.sign(deriv(roots - delta)), np.sign(deriv(roots + delta))
+    kinds = np.where((left > 0) & (right < 0), 'maximum',
+                     np.where((left < 0) & (right > 0), 'minimum', 'degenerate'))
+    crit = [CriticalPoint(np.array([r]), str(k), float(v), np.array([c]), float(abs(deriv(r))))
+            for r, k, v, c in zip(roots, kinds, values, curv)]
     crit.sort(key=lambda p: -p.value)
     maxima = [p for p in crit if p.kind == 'maximum']
     theta_star = maxima[0].q if maxima else None
@@ -599,9 +608,7 @@ def analyze_1d(field: Field, a: float, interval=None, n: int = 801) -> Landscape
         reasons.append(f"psi_bar_a' has {len(crit)} zeros on {scope} ({kinds}); Assumption 3 needs "
                        'exactly one, a maximum')
     checks = {'scope': scope, 'zeros_of_derivative': len(crit)}
-    if theta_star is None and isinstance(field, Polynomial1D):
-        pass
-    elif theta_star is not None and not isinstance(field, Polynomial1D):
+    if theta_star is not None and not isinstance(field, Polynomial1D):
         d = averaging.dpsi_bar_1d(field, a, theta)
         viol = (d * (theta - theta_star[0]) >= 0) & (np.abs(theta - theta_star[0]) > (t1 - t0) / (n - 1))
         checks['sign_violations_on_grid'] = int(viol.sum())
