@@ -24,6 +24,8 @@ def add_arguments(p):
                    help='solve_ivp method for --continuous (default RK45)')
     p.add_argument('--rtol', type=float, default=1e-8, help='solve_ivp rtol (default 1e-8)')
     p.add_argument('--json', action='store_true', help='print the report as JSON')
+    p.add_argument('--bag', metavar='PATH', help='digital model: also write the run as a rosbag2 bag (MCAP), '
+                   'the same topics, types and time stamps as a lockstep run of the node graph records')
     batch = p.add_argument_group('batch mode (source seeking; vectorized over the batch)')
     batch.add_argument('--grid', nargs=5, type=float, metavar=('X0', 'X1', 'Y0', 'Y1', 'N'),
                        help='basin map: N x N initial positions on [X0, X1] x [Y0, Y1]')
@@ -37,6 +39,8 @@ def add_arguments(p):
 def run(args) -> int:
     sc = load_scenario(args)
     if args.grid or args.scales:
+        if args.bag:
+            raise ParameterError('--bag records one run; it cannot be combined with --grid / --scales')
         return _batch(sc, args)
     from ..core import simulate as sim
     if args.continuous:
@@ -45,8 +49,15 @@ def run(args) -> int:
         tr = sim.run_averaged(sc)
     else:
         tr = sim.run_digital(sc)
+    if args.bag:
+        if tr.kind != 'digital':
+            raise ParameterError('--bag records the digital model; drop --continuous / --averaged')
+        from ..core import bag
+        bag.write_trajectory(args.bag, tr)
     report = {'scenario': sc.source, 'model': tr.kind, 'duration_s': float(tr.t[-1] + sc.h),
               'steps': len(tr.t)}
+    if args.bag:
+        report['bag'] = args.bag
     if sc.graph == 'source_seeking':
         report['final_position'] = [float(x) for x in tr.final['q']]
         report.update(tr.orbit().as_dict())
@@ -69,6 +80,8 @@ def _print_report(r):
         print(f"  distance to the global maximum of psi  {r['distance_to_source']:.6g} m")
     else:
         print(f"  final theta_hat  {r['final_theta_hat']:.6g}")
+    if 'bag' in r:
+        print(f"  bag              {r['bag']}")
 
 
 def _batch(sc, args) -> int:

@@ -39,10 +39,12 @@ from __future__ import annotations
 
 import errno
 import io
+import struct
 import os
 import pathlib
 import time
 import zlib
+import operator
 from collections import defaultdict
 from dataclasses import dataclass, field
 
@@ -52,7 +54,7 @@ from mcap.opcode import Opcode
 from mcap.records import (Attachment, AttachmentIndex, Channel, Chunk, ChunkIndex, DataEnd, Footer,
                           Header, Message, MessageIndex, Metadata, MetadataIndex, Schema, Statistics,
                           SummaryOffset)
-from mcap.stream_reader import breakup_chunk
+from mcap.stream_reader import get_chunk_data_stream
 from mcap.writer import CompressionType, IndexType, Writer
 
 from . import cdr
@@ -457,12 +459,57 @@ class BagWriter:
 
 # --- scanning (reading without relying on the summary) -----------------------------------
 
+#: a message read from a file (the fields of mcap's Message record)
+#: (channel_id, sequence, log_time, publish_time, data): plain tuples, which are ~4x
+#: cheaper to make than namedtuples (a bag of a 200 s run has 280 000 of them)
+Msg = tuple
+CID, SEQ, LOG, PUB, DATA = range(5)
+_MSG_HEAD = struct.Struct('<HIQQ')
+
+
+def _chunk_records(chunk: Chunk) -> tuple[list, list]:
+    """The records of a chunk -- Schema and Channel records, and messages as :data:`Msg`
+    (parsed with one struct call each; mcap's breakup_chunk is ~10x slower) -- and the
+    offset of each in the uncompressed chunk."""
+    stream, n = get_chunk_data_stream(chunk)
+    data = stream.read(n) if n else b''
+    if chunk.uncompressed_crc and zlib.crc32(data) != chunk.uncompressed_crc:
+        raise BagError(f'chunk CRC mismatch (stored {chunk.uncompressed_crc:#010x}, '
+                       f'computed {zlib.crc32(data):#010x})')
+    out, offsets = [], []
+    pos = 0
+    unpack = _MSG_HEAD.unpack_from
+    while pos < n:
+        if pos + 9 > n:
+            raise BagError(f'chunk record at {pos} is torn')
+        opcode = data[pos]
+        length = int.from_bytes(data[pos + 1:pos + 9], 'little')
+        body = pos + 9
+        end = body + length
+        if end > n:
+            raise BagError(f'chunk record at {pos} is torn')
+        if opcode == Opcode.MESSAGE:
+            cid, seq, log, pub = unpack(data, body)
+            out.append((cid, seq, log, pub, data[body + 22:end]))
+        elif opcode == Opcode.SCHEMA:
+            out.append(Schema.read(ReadDataStream(io.BytesIO(data[body:end]))))
+        elif opcode == Opcode.CHANNEL:
+            out.append(Channel.read(ReadDataStream(io.BytesIO(data[body:end]))))
+        else:
+            pos = end
+            continue
+        offsets.append(pos)
+        pos = end
+    return out, offsets
+
+
 @dataclass
 class _ChunkInfo:
     offset: int
     length: int
     chunk: Chunk
     records: list
+    record_offsets: list
     index_offsets: dict = field(default_factory=dict)
     index_length: int = 0
 
@@ -489,7 +536,7 @@ class Scan:
         """Every message, in file order."""
         for c in self.chunks:
             for r in c.records:
-                if isinstance(r, Message):
+                if type(r) is tuple:
                     yield r
         yield from self.loose_messages
 
@@ -529,21 +576,21 @@ def scan(path) -> Scan:
                 r = Channel.read(stream)
                 s.channels[r.id] = r
             elif opcode == Opcode.MESSAGE:
-                s.loose_messages.append(Message.read(stream, length))
+                m = Message.read(stream, length)
+                s.loose_messages.append((m.channel_id, m.sequence, m.log_time, m.publish_time, m.data))
             elif opcode == Opcode.CHUNK:
                 chunk = Chunk.read(stream)
-                records = breakup_chunk(chunk, validate_crc=chunk.uncompressed_crc != 0)
+                records, offsets = _chunk_records(chunk)
                 for r in records:
                     if isinstance(r, Schema):
                         s.schemas[r.id] = r
                     elif isinstance(r, Channel):
                         s.channels[r.id] = r
-                s.chunks.append(_ChunkInfo(pos, end - pos, chunk, records))
+                s.chunks.append(_ChunkInfo(pos, end - pos, chunk, records, offsets))
             elif opcode == Opcode.MESSAGE_INDEX:
-                r = MessageIndex.read(stream)
-                if s.chunks:
+                if s.chunks:                  # only the channel id matters here
                     c = s.chunks[-1]
-                    c.index_offsets[r.channel_id] = pos
+                    c.index_offsets[int.from_bytes(blob[body_start:body_start + 2], 'little')] = pos
                     c.index_length = end - (c.offset + c.length)
             elif opcode == Opcode.ATTACHMENT:
                 s.attachments.append((pos, end - pos, Attachment.read(stream)))
@@ -578,24 +625,17 @@ def topics_of(s: Scan) -> dict:
         topics[ch.topic] = info
         by_channel[cid] = info
     for m in s.messages():
-        if m.channel_id in by_channel:
-            by_channel[m.channel_id].message_count += 1
+        if m[CID] in by_channel:
+            by_channel[m[CID]].message_count += 1
     return topics, by_channel
 
 
 def _chunk_message_index(c: _ChunkInfo) -> dict:
-    """{channel: [(log_time, offset in the uncompressed chunk)]} by walking the chunk."""
-    from mcap.stream_reader import get_chunk_data_stream
-    stream, n = get_chunk_data_stream(c.chunk)
-    data = stream.read(n)
+    """{channel: [(log_time, offset in the uncompressed chunk)]}: a chunk's message indexes."""
     out = defaultdict(list)
-    pos = 0
-    while pos + 9 <= n:
-        opcode, length = data[pos], int.from_bytes(data[pos + 1:pos + 9], 'little')
-        if opcode == Opcode.MESSAGE:
-            cid = int.from_bytes(data[pos + 9:pos + 11], 'little')
-            out[cid].append((int.from_bytes(data[pos + 15:pos + 23], 'little'), pos))
-        pos += 9 + length
+    for r, off in zip(c.records, c.record_offsets):
+        if type(r) is tuple:
+            out[r[CID]].append((r[LOG], off))
     return out
 
 
@@ -608,7 +648,7 @@ def _finish_in_place(path: pathlib.Path, s: Scan, rosbag2_metadata: str):
     cut = s.good_end
     rebuild = False
     if last is not None and s.good_end == last.offset + last.length + last.index_length:
-        have = {r.channel_id for r in last.records if isinstance(r, Message)}
+        have = {r[CID] for r in last.records if type(r) is tuple}
         rebuild = set(last.index_offsets) != have
         if rebuild:
             cut = last.offset + last.length
@@ -639,8 +679,8 @@ def _append_summary(fh, s: Scan, cut: int, rebuild: _ChunkInfo | None, rosbag2_m
     counts = defaultdict(int)
     times = []
     for m in s.messages():
-        counts[m.channel_id] += 1
-        times.append(m.log_time)
+        counts[m[CID]] += 1
+        times.append(m[LOG])
     stats = Statistics(attachment_count=len(s.attachments), channel_count=len(s.channels),
                        channel_message_counts=counts, chunk_count=len(s.chunks), message_count=len(times),
                        message_end_time=max(times, default=0), message_start_time=min(times, default=0),
@@ -742,7 +782,7 @@ def repair(path, custom_data=None) -> RepairReport:
     if s.header is None:
         raise BagError(f'{mcap_path}: no complete MCAP header; nothing to recover')
     topics, _ = topics_of(s)
-    times = [m.log_time for m in s.messages()]
+    times = [m[LOG] for m in s.messages()]
     if custom_data is None and any(a.name == SCENARIO_ATTACHMENT for _, _, a in s.attachments):
         custom_data = {'esdi_ros.scenario': SCENARIO_ATTACHMENT}
     meta = bag_metadata(list(topics.values()), mcap_path.name, min(times, default=0), max(times, default=0),
@@ -808,13 +848,18 @@ class BagReader:
                 self.notes.append(f'{METADATA_FILE} is missing')
         self.topics, self._by_channel = topics_of(s)
         msgs = list(s.messages())
+        per = defaultdict(list)
         for m in msgs:
-            if m.channel_id not in self._by_channel:
-                raise BagError(f'{self.mcap_path}: message on unknown channel {m.channel_id}')
-        msgs.sort(key=lambda m: m.log_time)           # stable: ties stay in file order
+            if m[CID] not in self._by_channel:
+                raise BagError(f'{self.mcap_path}: message on unknown channel {m[CID]}')
+            per[m[CID]].append(m)
+        by_log = operator.itemgetter(LOG)
+        msgs.sort(key=by_log)                          # stable: ties stay in file order
         self._messages = msgs
-        self.start_time = msgs[0].log_time if msgs else 0
-        self.end_time = msgs[-1].log_time if msgs else 0
+        self._per_topic = {self._by_channel[cid].name: sorted(v, key=by_log)
+                           for cid, v in per.items()}
+        self.start_time = msgs[0][LOG] if msgs else 0
+        self.end_time = msgs[-1][LOG] if msgs else 0
         self.attachments = {a.name: a for _, _, a in s.attachments}
         self.mcap_metadata = {m.name: m.metadata for _, _, m in s.metadata}
 
@@ -841,12 +886,14 @@ class BagReader:
         """BagMessages in log-time order, optionally only of ``topics`` (names)."""
         want = None if topics is None else set(topics)
         for m in self._messages:
-            info = self._by_channel[m.channel_id]
+            info = self._by_channel[m[CID]]
             if want is None or info.name in want:
-                yield BagMessage(info.name, m.log_time, m.publish_time, m.sequence, m.data)
+                yield BagMessage(info.name, m[LOG], m[PUB], m[SEQ], m[DATA])
 
     def topic_messages(self, topic: str) -> list:
-        return list(self.messages([topic]))
+        """The messages of one topic as :data:`Msg` tuples (index with CID, SEQ, LOG, PUB,
+        DATA), in log-time order."""
+        return self._per_topic.get(topic, [])
 
 
 def rewrite(src: BagReader, dst_path, messages, **kw) -> dict:
@@ -865,3 +912,164 @@ def rewrite(src: BagReader, dst_path, messages, **kw) -> dict:
 
 __all__ = ['BagError', 'BagExistsError', 'BagWriteError', 'BagMessage', 'BagReader', 'BagWriter',
            'QosProfile', 'TopicInfo', 'bag_metadata', 'parse_qos', 'qos_yaml', 'repair', 'scan', 'rewrite']
+
+
+# --- the node graph's bags ---------------------------------------------------------------
+
+#: the topics of the source-seeking graph (issue 3), relative names as the nodes use
+#: them, with their types and the Trajectory array each carries (None: /clock)
+GRAPH_TOPICS = {
+    '/clock': (cdr.CLOCK, None),
+    'position': (cdr.POINT_STAMPED, 'q'),
+    'velocity': (cdr.VECTOR3_STAMPED, 'v'),
+    'signal': (cdr.FLOAT64, 'y'),
+    'eta': (cdr.FLOAT64, 'eta'),
+    'signal_hp': (cdr.FLOAT64, 'y_hp'),
+    'force': (cdr.VECTOR3_STAMPED, 'f'),
+}
+FRAME_ID = 'world'
+
+
+def resolve_topic(name: str, namespace: str = '/') -> str:
+    """The absolute name of a topic name in a node's namespace ('~' is not supported)."""
+    if name.startswith('/'):
+        return name
+    ns = '/' + namespace.strip('/') if namespace.strip('/') else ''
+    return f'{ns}/{name}'
+
+
+def step_stamp_ns(k, h: float) -> int:
+    """The stamp t_k = k h of sample k in ns (rounded to the nearest ns)."""
+    return int(round(k * h * 1e9))
+
+
+_STORED_FROM = '# scenario stored by esdi_ros from '
+
+
+def scenario_yaml(sc) -> str:
+    """The scenario as stored in a bag: its complete validated parameter document, after
+    a comment line naming the file it came from."""
+    return (f'{_STORED_FROM}{sc.source}\n'
+            + yaml.safe_dump(sc.to_document(use_sim_time=True), sort_keys=False, default_flow_style=None))
+
+
+def load_scenario_yaml(text: str, source: str):
+    """The Scenario of a bag's stored scenario YAML (``source`` names it in messages,
+    with the original file if the YAML says)."""
+    from . import scenario
+    first = text.split('\n', 1)[0]
+    if first.startswith(_STORED_FROM):
+        source = f'{first[len(_STORED_FROM):].strip()} (stored in {source})'
+    try:
+        doc = yaml.safe_load(text)
+    except yaml.YAMLError as err:
+        raise BagError(f'{source}: the stored scenario is not valid YAML: {err}') from None
+    return scenario.from_document(doc, source)
+
+
+def write_trajectory(path, traj, namespace: str = '/', qos: dict | None = None, **kw) -> dict:
+    """Write a source-seeking :class:`~esdi_ros.core.simulate.Trajectory` as the bag a
+    lockstep run of the node graph records: the topics of :data:`GRAPH_TOPICS`, one
+    message each per sample k with stamp and log time t_k, in the order the graph
+    publishes them within a step; the scenario attached.  ``qos`` maps relative topic
+    names to offered QoS profile lists (default: :func:`graph_qos`); ``kw`` go to
+    :class:`BagWriter`."""
+    sc = traj.scenario
+    if sc.graph != 'source_seeking':
+        raise BagError(f'{sc.source}: bags are written for the source_seeking graph, not {sc.graph}')
+    qos = graph_qos() if qos is None else qos
+    att = {SCENARIO_ATTACHMENT: ('application/yaml', scenario_yaml(sc).encode('utf-8'))}
+    encoders = []
+    for rel, (type_name, key) in GRAPH_TOPICS.items():
+        if type_name == cdr.CLOCK:
+            def enc(k, t):
+                return cdr.encode_clock(t)
+        elif type_name == cdr.FLOAT64:
+            def enc(k, t, col=traj.data[key].tolist()):
+                return cdr.encode_float64(col[k])
+        else:
+            def enc(k, t, col=traj.data[key].tolist()):
+                return cdr.encode_stamped(t, FRAME_ID, col[k][0], col[k][1], 0.0)
+        encoders.append((resolve_topic(rel, namespace), type_name, enc, qos.get(rel, (QosProfile(),))))
+    with BagWriter(path, attachments=att, **kw) as w:
+        for name, type_name, _, offered in encoders:
+            w.add_topic(name, type_name, offered)
+        for k in range(len(traj.t)):
+            t = step_stamp_ns(k, sc.h)
+            for name, _, enc, _ in encoders:
+                w.write(name, t, enc(k, t))
+    return w.metadata()
+
+
+def graph_qos() -> dict:
+    """The QoS profiles the graph's publishers offer, as discovery reports them."""
+    return {rel: (QosProfile(),) for rel in GRAPH_TOPICS}
+
+
+@dataclass
+class Series:
+    """The messages of one topic: log times (ns), stamps (ns, None for Float64) and
+    values (N, 3) for stamped types, (N,) for Float64 and Clock (the clock in ns)."""
+
+    topic: str
+    type: str
+    log_time: object
+    stamp: object
+    values: object
+
+    @property
+    def t(self):
+        """Log times in seconds."""
+        import numpy as np
+        return np.asarray(self.log_time, dtype=np.int64) / 1e9
+
+    def __len__(self):
+        return len(self.log_time)
+
+
+@dataclass
+class Run:
+    """A recorded run: the series of each graph topic (keyed by relative name), the
+    bag's scenario (or None) and the reader (for counts and notes)."""
+
+    path: str
+    series: dict
+    scenario: object
+    reader: BagReader
+    namespace: str
+
+    def __getitem__(self, rel):
+        return self.series[rel]
+
+
+def _namespace_of(topics, namespace):
+    if namespace is not None:
+        return namespace
+    cands = sorted(n[:-len('/position')] or '/' for n in topics if n.endswith('/position'))
+    if len(cands) == 1:
+        return cands[0]
+    if not cands:
+        raise BagError('no position topic in the bag (topics: ' + ', '.join(sorted(topics)) + ')')
+    raise BagError(f'position topics in several namespaces ({", ".join(cands)}): choose one with --namespace')
+
+
+def read_run(path, namespace: str | None = None) -> Run:
+    """Decode the graph topics of a bag into arrays (:class:`Series`)."""
+    import numpy as np
+    r = BagReader(path)
+    ns = _namespace_of(r.topics, namespace)
+    series = {}
+    for rel, (type_name, _) in GRAPH_TOPICS.items():
+        name = resolve_topic(rel, ns)
+        info = r.topics.get(name)
+        if info is None:
+            continue
+        if info.type != type_name:
+            raise BagError(f'{path}: topic {name} has type {info.type}, expected {type_name}')
+        msgs = r.topic_messages(name)
+        log = np.array([m[LOG] for m in msgs], dtype=np.int64)
+        stamp, vals = cdr.decode_arrays(type_name, [m[DATA] for m in msgs])
+        series[rel] = Series(name, type_name, log, stamp, vals)
+    text = r.scenario_yaml
+    sc = load_scenario_yaml(text, f'{path}:{SCENARIO_ATTACHMENT}') if text is not None else None
+    return Run(str(path), series, sc, r, ns)

@@ -285,3 +285,39 @@ def _to_dict(obj):
             return [_to_dict(x) for x in obj]
         return obj
     return {name: _to_dict(getattr(obj, name)) for name in slots}
+
+
+def decode_arrays(type_name: str, datas):
+    """Decode many messages of one FAST_TYPES type at once: (stamps, values) with stamps
+    (N,) int64 ns (None for Float64) and values (N, 3) for the stamped types, (N,) for
+    Float64 (the data) and Clock (the clock in s).  Messages of equal length (the graph's:
+    one frame_id) are decoded with numpy in one go, others one by one."""
+    import numpy as np
+    n = len(datas)
+    lengths = {len(d) for d in datas}
+    if n and len(lengths) == 1:
+        width = lengths.pop()
+        buf = np.frombuffer(b''.join(datas), dtype=np.uint8).reshape(n, width)
+        if width >= 4 and np.all(buf[:, 0] == 0) and np.all(buf[:, 1] == 1):
+            def col(start, stop, dtype):
+                return np.ascontiguousarray(buf[:, start:stop]).view(dtype)
+            if type_name == FLOAT64 and width >= _FLOAT64.size:
+                return None, col(4, 12, '<f8').ravel()
+            if type_name == CLOCK and width >= _CLOCK.size:
+                t = col(4, 8, '<i4').ravel().astype(np.int64) * NS + col(8, 12, '<u4').ravel()
+                return t, t / 1e9
+            if type_name in STAMPED_TYPES and width >= 16:
+                strlen = col(12, 16, '<u4').ravel()
+                if np.all(strlen == strlen[0]):
+                    end = _HEAD.size + int(strlen[0])
+                    off = 4 + end + (-end % 8)
+                    if width >= off + 24:
+                        t = col(4, 8, '<i4').ravel().astype(np.int64) * NS + col(8, 12, '<u4').ravel()
+                        return t, col(off, off + 24, '<f8').reshape(n, 3)
+    vals = [values(type_name, d) for d in datas]
+    if type_name == FLOAT64:
+        return None, np.array([v[0] for v in vals], dtype=float)
+    t = np.array([v[0] for v in vals], dtype=np.int64)
+    if type_name == CLOCK:
+        return t, t / 1e9
+    return t, np.array([v[1:] for v in vals], dtype=float).reshape(-1, 3)
