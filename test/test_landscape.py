@@ -202,3 +202,19 @@ def test_bad_input_is_rejected():
         L.min_radius(lambda a: True, 1.0, 0.5)
     with pytest.raises(ParameterError, match='amplitude'):
         L.analyze_1d(EQ18, -1.0)
+
+
+def test_occupancy_map_cells_and_scaling():
+    region = L.Region(-3.0, 3.0, -2.0, 2.0)
+    gv, w, h = L.map_grid(EQ36, manifolds.disk(1.0), region, 0.25)
+    assert (w, h) == (24, 16) and gv.psi_bar.shape == (16, 24)
+    assert gv.x[0] == pytest.approx(-3.0 + 0.125) and gv.y[-1] == pytest.approx(2.0 - 0.125)
+    # the cell values are psi_bar at the cell centres (quadrature, 1e-10 as above)
+    assert np.max(np.abs(gv.psi_bar[::5, ::5]
+                         - averaging.psi_bar(EQ36, manifolds.disk(1.0), gv.points[::5, ::5]))) < 1e-10
+    cells, lo, hi = L.occupancy(gv.psi_bar)
+    assert cells.dtype == np.int8 and cells.min() == 0 and cells.max() == 100
+    assert lo == gv.psi_bar.min() and hi == gv.psi_bar.max()
+    # inverse of the documented scaling recovers psi_bar to half a step, (hi - lo) / 200
+    assert np.max(np.abs(lo + cells * (hi - lo) / 100 - gv.psi_bar)) <= (hi - lo) / 200 + 1e-12
+    assert L.occupancy(np.full((3, 3), 2.0))[0].max() == 0

@@ -9,7 +9,6 @@ and exactly what is checked.
 from __future__ import annotations
 
 import json
-import math
 
 import numpy as np
 
@@ -86,9 +85,7 @@ class Problem:
                                      'needs two values T0 T1')
             return tuple(vals)
         if vals is None:
-            half = max(4.0 * self.manifold.extent, 4.0 / 3.0 * float(np.max(np.abs(self.start - star))))
-            half = float(math.ceil(half))
-            return L.Region(star[0] - half, star[0] + half, star[1] - half, star[1] + half)
+            return L.default_region(self.field, self.manifold, self.start)
         if len(vals) != 4:
             raise ParameterError(f'--region {" ".join(f"{v:g}" for v in vals)}: a 2-D scenario needs '
                                  'four values X0 X1 Y0 Y1')

@@ -128,9 +128,11 @@ class Region:
     def size(self) -> float:
         return max(self.x1 - self.x0, self.y1 - self.y0)
 
-    def axes(self, n: int):
-        """The grid axes: n equispaced points on [x0, x1] and on [y0, y1]."""
-        return np.linspace(self.x0, self.x1, n), np.linspace(self.y0, self.y1, n)
+    def axes(self, n):
+        """The grid axes: n equispaced points on [x0, x1] and on [y0, y1] (n an int, or
+        (nx, ny))."""
+        nx, ny = (n, n) if np.isscalar(n) else n
+        return np.linspace(self.x0, self.x1, nx), np.linspace(self.y0, self.y1, ny)
 
     def contains(self, q, margin: float = 0.0) -> bool:
         q = np.asarray(q, dtype=float)
@@ -149,6 +151,16 @@ class Region:
         sides = [np.c_[x0 + s * (x1 - x0), np.full(n, y0)], np.c_[np.full(n, x1), y0 + s * (y1 - y0)],
                  np.c_[x1 - s * (x1 - x0), np.full(n, y1)], np.c_[np.full(n, x0), y1 - s * (y1 - y0)]]
         return np.concatenate(sides)
+
+
+def default_region(field: Field, manifold: Manifold, start) -> Region:
+    """The square around psi's global maximizer q_psi that ``esdi landscape`` and the
+    field_map node use by default: half-width max(4 extent(M), 4/3 |q(0) - q_psi|_inf),
+    rounded up to whole metres ([-12, 12]^2 for Fig. 4: q(0) = (-9, 7))."""
+    star = field.global_maximizer()
+    start = np.asarray(start, dtype=float)
+    half = float(np.ceil(max(4.0 * manifold.extent, 4.0 / 3.0 * float(np.max(np.abs(start - star))))))
+    return Region(star[0] - half, star[0] + half, star[1] - half, star[1] + half)
 
 
 def _check_grid(n):
@@ -198,9 +210,10 @@ class GridValues:
         return np.stack([X, Y], axis=-1)
 
 
-def psi_bar_grid(field: Field, manifold: Manifold, region: Region, n: int,
+def psi_bar_grid(field: Field, manifold: Manifold, region: Region, n,
                  method: str = 'auto', max_box: int = 4096) -> GridValues:
-    """psi (eq. 36 or any field) and psi_bar_M (eq. 31) on an n x n grid over ``region``.
+    """psi (eq. 36 or any field) and psi_bar_M (eq. 31) on an n x n grid over ``region``
+    (n an int, or (nx, ny) points along x and y).
 
     ``method``: 'fft' (disk/ellipse only), 'quadrature' (:func:`averaging.psi_bar`) or
     'auto' (FFT when possible and the padded box of at most ``max_box`` points per axis
@@ -208,10 +221,10 @@ def psi_bar_grid(field: Field, manifold: Manifold, region: Region, n: int,
     FFT's accuracy.
     """
     from scipy import fft
-    n = _check_grid(n)
+    nx, ny = (_check_grid(v) for v in ((n, n) if np.isscalar(n) else n))
     if method not in ('auto', 'fft', 'quadrature'):
         raise ParameterError(f'method {method!r}: expected auto, fft or quadrature')
-    x, y = region.axes(n)
+    x, y = region.axes((nx, ny))
     X, Y = np.meshgrid(x, y)
     pts = np.stack([X, Y], axis=-1)
     psi = field.psi(pts)
@@ -223,7 +236,7 @@ def psi_bar_grid(field: Field, manifold: Manifold, region: Region, n: int,
         pad = max(manifold.extent, 0.25 * region.size)
         while True:
             px, py = int(np.ceil(pad / dx)), int(np.ceil(pad / dy))
-            mx, my = fft.next_fast_len(n + 2 * px), fft.next_fast_len(n + 2 * py)
+            mx, my = fft.next_fast_len(nx + 2 * px), fft.next_fast_len(ny + 2 * py)
             if max(mx, my) > max_box:
                 break
             bx = x[0] + dx * (np.arange(mx) - px)
@@ -242,7 +255,7 @@ def psi_bar_grid(field: Field, manifold: Manifold, region: Region, n: int,
                 kn = np.maximum(np.abs(KX) / np.abs(kx).max(), np.abs(KY) / np.abs(ky).max())
                 mag = np.abs(spec)
                 tail = float(mag[kn > 0.9].max() / mag.max())
-                return GridValues(x, y, psi, out[py:py + n, px:px + n], 'fft',
+                return GridValues(x, y, psi, out[py:py + ny, px:px + nx], 'fft',
                                   float(min(px * dx, py * dy)), float(edge), tail)
             pad *= 1.5
         if method == 'fft':
@@ -708,3 +721,39 @@ def min_radius(holds, lo: float, hi: float, scan: int = 16, tol: float = 1e-3) -
         else:
             a_fail = mid
     return RadiusSearch(res, a_fail, a_hold, tol, count)
+
+
+# --- the map for RViz / Foxglove --------------------------------------------------------------
+
+def occupancy(values):
+    """psi_bar on a grid scaled to the occupancy values of nav_msgs/OccupancyGrid:
+
+        cell = round(100 (v - v_min) / (v_max - v_min)),   v_min, v_max over the grid,
+
+    so 0 is the lowest and 100 the highest averaged signal (all 0 for a constant grid).
+    Returns (int8 array of the same shape, v_min, v_max)."""
+    v = np.asarray(values, dtype=float)
+    lo, hi = float(np.min(v)), float(np.max(v))
+    if hi > lo:
+        cells = np.rint(100.0 * (v - lo) / (hi - lo))
+    else:
+        cells = np.zeros_like(v)
+    return np.clip(cells, 0, 100).astype(np.int8), lo, hi
+
+
+def map_grid(field: Field, manifold: Manifold, region: Region, resolution: float, method: str = 'auto'):
+    """psi_bar_M at the cell centres of an occupancy grid with square cells of side
+    ``resolution`` (m) covering ``region`` from its lower-left corner: width =
+    ceil((x1 - x0) / resolution) cells, centres x0 + (i + 1/2) resolution.
+    Returns (GridValues, width, height)."""
+    if not (np.isfinite(resolution) and resolution > 0):
+        raise ParameterError(f'resolution = {resolution!r}: expected a number > 0 m')
+    w = int(np.ceil((region.x1 - region.x0) / resolution - 1e-9))
+    hgt = int(np.ceil((region.y1 - region.y0) / resolution - 1e-9))
+    if min(w, hgt) < 8 or w * hgt > 4096 * 4096:
+        raise ParameterError(f'resolution = {resolution:g} m gives a {w} x {hgt} grid over the region; '
+                             'expected 8 .. 4096 cells per axis')
+    half = 0.5 * resolution
+    cells = Region(region.x0 + half, region.x0 + (w - 0.5) * resolution,
+                   region.y0 + half, region.y0 + (hgt - 0.5) * resolution)
+    return psi_bar_grid(field, manifold, cells, (w, hgt), method), w, hgt
