@@ -219,18 +219,42 @@ def _stamped(data, type_name):
     return join_ns(sec, nsec), frame, _XYZ.unpack_from(data, off)
 
 
+@functools.lru_cache(maxsize=None)
+def stamp_kind(type_name: str) -> str | None:
+    """Where a message of this type carries its time: 'clock' (rosgraph_msgs/Clock),
+    'header' (the first field is a std_msgs/Header, so the stamp is the first 8 bytes of
+    the payload) or None."""
+    if type_name == CLOCK:
+        return 'clock'
+    if type_name in STAMPED_TYPES:
+        return 'header'
+    try:
+        text = interface_file(type_name).read_text(encoding='utf-8')
+    except MessageTypeError:
+        return None
+    for line in text.splitlines():
+        line = line.split('#', 1)[0].split()
+        if line:
+            return 'header' if line[0] in ('std_msgs/Header', 'Header') and \
+                (line[0] != 'Header' or split_type(type_name)[0] == 'std_msgs') else None
+    return None
+
+
 def stamp_ns(type_name: str, data) -> int | None:
     """The time a message carries (header.stamp, or Clock.clock) in ns; None for a type
-    without one.  Reads only the first bytes (no full deserialization)."""
-    if type_name == CLOCK:
-        _check(data, _CLOCK.size, type_name)
-        _, sec, nsec = _CLOCK.unpack_from(data)
-        return join_ns(sec, nsec)
-    if type_name in STAMPED_TYPES:
-        _check(data, 4 + 8, type_name)
-        sec, nsec = struct.unpack_from('<iI', data, 4)
-        return join_ns(sec, nsec)
-    return None
+    without one (:func:`stamp_kind`).  Reads only the first 12 bytes."""
+    if stamp_kind(type_name) is None:
+        return None
+    _check(data, 12, type_name)
+    return leading_time_ns(data)
+
+
+def leading_time_ns(data) -> int:
+    """The builtin_interfaces/Time that starts a CDR payload (Clock.clock, Header.stamp), ns."""
+    if len(data) < 12:
+        raise CdrError(f'a CDR buffer of {len(data)} bytes holds no time stamp (need 12)')
+    sec, nsec = struct.unpack_from('<iI', data, 4)
+    return join_ns(sec, nsec)
 
 
 def decode(type_name: str, data, msgdef: str | None = None) -> dict:

@@ -211,3 +211,30 @@ def resimulate(run: Run, sc, match_tolerance: float = MATCH_TOLERANCE) -> dict:
     i = int(np.argmax(dev))
     return {'scenario': sc.source, 'samples': int(len(k)), 'max_deviation_m': float(dev[i]),
             'at_s': float(k[i] * sc.h), 'tolerance_m': match_tolerance, 'passed': bool(dev[i] <= match_tolerance)}
+
+
+def compare_runs(a: Run, b: Run, tolerance: float = MATCH_TOLERANCE) -> dict:
+    """Message-for-message comparison of two recordings of the graph (e.g. the offline
+    bag of ``esdi simulate --bag`` and a lockstep ROS run): per topic, the counts, whether
+    the log times (and stamps) are equal, the largest difference of the values, and how
+    many payloads are byte-identical (CDR padding bytes may differ: rclpy leaves them
+    uninitialized).  ``passed``: equal counts and times, values within ``tolerance``."""
+    topics = {}
+    for rel in GRAPH_TOPICS:
+        sa, sb = a.series.get(rel), b.series.get(rel)
+        if sa is None or sb is None:
+            topics[rel] = {'count': [len(sa) if sa else 0, len(sb) if sb else 0], 'passed': sa is None and sb is None}
+            continue
+        n = min(len(sa), len(sb))
+        times = bool(len(sa) == len(sb) and np.array_equal(sa.log_time, sb.log_time))
+        stamps = sa.stamp is None or bool(times and np.array_equal(sa.stamp, sb.stamp))
+        va, vb = np.asarray(sa.values, float)[:n], np.asarray(sb.values, float)[:n]
+        diff = float(np.max(np.abs(va - vb))) if n else 0.0
+        pa = [m[4] for m in a.reader.topic_messages(sa.topic)]
+        pb = [m[4] for m in b.reader.topic_messages(sb.topic)]
+        same = sum(x == y for x, y in zip(pa, pb))
+        topics[rel] = {'count': [len(sa), len(sb)], 'log_times_equal': times, 'stamps_equal': stamps,
+                       'max_value_difference': diff, 'identical_payloads': int(same),
+                       'passed': times and stamps and diff <= tolerance}
+    return {'a': a.path, 'b': b.path, 'tolerance': tolerance, 'topics': topics,
+            'passed': all(t['passed'] for t in topics.values())}

@@ -202,6 +202,37 @@ NODE_SPECS: dict[str, list[Spec]] = {
         _s('xi0', 0.0, 'initial low-pass state xi(0)', ''),
         SAMPLE_RATE,
     ],
+    # recorder and replay (issue 4): see esdi_ros/nodes/recorder.py and replay.py
+    'recorder': [
+        _s('bag', '', 'directory of the rosbag2 bag to write (MCAP); an existing path is refused'),
+        _s('topics', ['/clock', 'position', 'velocity', 'signal', 'eta', 'signal_hp', 'force'],
+           "topics to record; relative names resolve in the recorder's namespace", min_length=1),
+        _s('scenario_file', '', 'scenario file to store in the bag (its sample rate and mode '
+           'then replace sample_rate and mode here)'),
+        _s('chunk_size', 262144, 'uncompressed bytes per MCAP chunk; a crash loses at most one chunk',
+           'bytes', low=1024),
+        _s('flush_interval', 1.0, 'finish the current chunk at least this often (wall clock)', 's',
+           low=0.0, low_open=True),
+        _s('compression', 'zstd', 'chunk compression', choices=('zstd', 'lz4', 'none')),
+        _s('queue_depth', 1000, 'depth of each subscription queue (keep last)', 'messages', low=1),
+        _s('fsync', False, 'fsync the bag after every chunk (survives power loss; slower)'),
+        SAMPLE_RATE,
+        MODE,
+    ],
+    'replay': [
+        _s('bag', '', 'bag directory (or .mcap file) to play'),
+        _s('rate', 1.0, 'playback speed: simulated seconds of the bag per wall-clock second', '',
+           low=0.0, low_open=True),
+        _s('loop', False, 'play the bag again and again until stopped'),
+        _s('start_offset', 0.0, 'skip this much of the bag (log time after its first message)', 's', low=0.0),
+        _s('topics', [''], 'topics to play (absolute names; [""] = all)', min_length=1),
+        _s('clock_rate', 0.0, 'publish /clock from the playback time at this rate instead of the '
+           "bag's /clock messages (0: off)", 'Hz', low=0.0),
+        _s('queue_depth', 1000, 'depth of each publisher queue (keep last)', 'messages', low=1),
+        _s('wait_for_subscribers', 0, 'before playing, wait until every played topic has this many '
+           'matched subscriptions', low=0),
+        _s('start_timeout', 30.0, 'wait at most this long for the subscribers', 's', low=0.0, low_open=True),
+    ],
 }
 
 #: nodes that carry the field / the manifold parameters
