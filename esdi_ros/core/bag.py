@@ -435,14 +435,13 @@ class BagWriter:
         try:
             return fn(*args)
         except OSError as err:
-            self.failed = BagWriteError(
-                f'{self.mcap_path}: write failed: {_describe(err)}; the bag holds the '
-                f'{self.message_count} messages written before (every finished chunk)')
-            self._salvage()
+            kept = self._salvage()
+            self.failed = BagWriteError(f'{self.mcap_path}: write failed: {_describe(err)}; {kept}')
             raise self.failed from None
 
-    def _salvage(self):
-        """After a write error: cut the torn record and try to finish the file in place."""
+    def _salvage(self) -> str:
+        """After a write error: cut the torn record and try to finish the file in place;
+        says what the bag holds now."""
         self.closed = True
         fd, self._sink.fd = self._sink.fd, None
         try:
@@ -452,9 +451,11 @@ class BagWriter:
         finally:
             os.close(fd)
         try:
-            repair(self.path, custom_data=self.custom_data)
+            rep = repair(self.path, custom_data=self.custom_data)
         except (BagError, OSError):
-            pass                       # no space even for the summary: esdi bag repair later
+            return ('the bag keeps every chunk finished before, but no summary fitted: '
+                    f'run `esdi bag repair {self.path}` when there is space')
+        return f'the bag was finished with the {rep.messages} messages written before (every finished chunk)'
 
 
 # --- scanning (reading without relying on the summary) -----------------------------------
