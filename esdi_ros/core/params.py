@@ -161,6 +161,9 @@ NODE_SPECS: dict[str, list[Spec]] = {
         _s('initial_velocity', [0.0, 0.0], "q'(0)", 'm/s', length=2),
         SAMPLE_RATE,
         *REALTIME_COMMON,
+        _s('wait_for', ['sensor', 'highpass', 'controller'], 'nodes (names relative to the plant\'s '
+           'namespace) whose readiness reports on graph_ready the plant waits for before step 0 '
+           '(see esdi_ros.nodes.common.ReadyReporter)', min_length=1),
     ],
     'sensor': [
         _s('noise_std', 0.0, 'standard deviation of additive Gaussian measurement noise (0: off)',

@@ -69,6 +69,31 @@ def _nest(flat: dict) -> dict:
     return out
 
 
+# -- the core objects of one node, from its validated values (the nodes call these too) --
+
+def field_of(values: dict) -> fields.Field:
+    """psi from a field owner's values (``field.type``, ``field.*``)."""
+    ftype, kw = field_kwargs(values)
+    return fields.make_field(ftype, **kw)
+
+
+def manifold_of(values: dict) -> manifolds.Manifold:
+    """The dither manifold M from the controller's values (``manifold.type``, ``manifold.*``)."""
+    kind, kw = manifold_kwargs(values)
+    return manifolds.make_manifold(kind, **kw)
+
+
+def force_law_of(values: dict, h: float) -> ForceLaw:
+    """The force law eq. (21)/(23) from the controller's values; held over h if hold_average."""
+    return ForceLaw(manifold_of(values), values['epsilon'], values['c'], values['mu'], values['phase'],
+                    h if values['hold_average'] else 0.0)
+
+
+def plant_step_of(values: dict, h: float) -> PlantStep:
+    """The exact plant step eq. (20) from the plant's values (mass, damping)."""
+    return PlantStep(values['mass'], values['damping'], h)
+
+
 @dataclass(frozen=True, eq=False)
 class Scenario:
     """A validated scenario: every node's complete parameter values.
@@ -113,22 +138,16 @@ class Scenario:
         return int(round(self.duration / self.h))
 
     def field(self) -> fields.Field:
-        owner = 'sensor' if self.graph == 'source_seeking' else 'siso_plant'
-        ftype, kw = field_kwargs(self.node(owner))
-        return fields.make_field(ftype, **kw)
+        return field_of(self.node('sensor' if self.graph == 'source_seeking' else 'siso_plant'))
 
     def manifold(self) -> manifolds.Manifold:
-        kind, kw = manifold_kwargs(self.node('controller'))
-        return manifolds.make_manifold(kind, **kw)
+        return manifold_of(self.node('controller'))
 
     def force_law(self) -> ForceLaw:
-        c = self.node('controller')
-        return ForceLaw(self.manifold(), c['epsilon'], c['c'], c['mu'], c['phase'],
-                        self.h if c['hold_average'] else 0.0)
+        return force_law_of(self.node('controller'), self.h)
 
     def plant_step(self) -> PlantStep:
-        p = self.node('plant')
-        return PlantStep(p['mass'], p['damping'], self.h)
+        return plant_step_of(self.node('plant'), self.h)
 
     def dither_period(self) -> float:
         """Period of the dither in seconds: 2 pi epsilon (Section 4) or 2 pi / epsilon (Section 3)."""
