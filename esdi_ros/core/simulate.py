@@ -283,8 +283,6 @@ def run_batch(sc: Scenario, initial_positions=None, scales=None, duration: float
     if progress:
         from tqdm import tqdm
         bar = tqdm(total=n, unit='step', desc=f'batch of {b}', mininterval=0.5)
-    # q, v in Fortran order: q[:, 0] and q[:, 1] are contiguous for psi's cos(k q_i)
-    q, v = np.asfortranarray(q), np.asfortranarray(v)
     ones = bool(np.all(s == 1.0))
     chunk = 2048                    # the dither terms for `chunk` samples at once (same values)
     for k in range(n):
