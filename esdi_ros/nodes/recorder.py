@@ -35,6 +35,7 @@ from __future__ import annotations
 
 import functools
 import importlib
+import re
 import signal
 import sys
 import threading
@@ -80,7 +81,11 @@ def declare_parameters(node: Node, name: str) -> dict:
         default = list(spec.default) if isinstance(spec.default, (list, tuple)) else spec.default
         try:
             value = node.declare_parameter(spec.name, default, d).value
-        except (InvalidParameterTypeException, InvalidParameterValueException) as err:
+        except InvalidParameterValueException as err:
+            m = re.search(r'Invalid parameter value \((.*?)\) for parameter', str(err))
+            shown = m.group(1) if m else '?'
+            raise ParameterError(f'{name}.{spec.name} = {shown}: expected {spec.allowed()}') from None
+        except InvalidParameterTypeException as err:
             raise ParameterError(f'{name}.{spec.name}: {" ".join(str(err).split())}; expected '
                                  f'{spec.allowed()}') from None
         values[spec.name] = spec.validate(list(value) if isinstance(value, (list, tuple)) else value, f'{name}.')
