@@ -155,6 +155,8 @@ class Replay(Node):
                 rep.messages += 1
             else:
                 rep.rounds += 1
+                if self.p['loop']:
+                    self.get_logger().info(f'round {rep.rounds} played')
             if not self.p['loop']:
                 break
         rep.wall_s = time.monotonic() - t_begin
