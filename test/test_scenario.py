@@ -175,3 +175,15 @@ def test_spec_descriptions_carry_units_and_ranges():
     mass = next(s for s in params.NODE_SPECS['plant'] if s.name == 'mass')
     assert mass.type == 'double' and mass.ros_description().endswith('[kg]')
     assert mass.allowed() == 'a floating-point number > 0 [kg]'
+
+
+def test_shared_override_and_the_classical_rate_limit():
+    sc = scenario.load(ROOT / 'config' / 'fig2_a04.yaml')
+    # the plant's fastest rate is |-2| (double eigenvalue of eq. 17 under the feedback):
+    # 20 samples per 1/2 s need exactly 2 Hz, which must be accepted despite rounding
+    s2 = sc.with_overrides(['/**.sample_rate=2'])
+    assert s2.h == 0.5 and all(s2.node(n)['sample_rate'] == 2.0 for n in s2.nodes if 'sample_rate' in s2.node(n))
+    with pytest.raises(ScenarioError, match=r'sample_rate = 1.9 Hz does not resolve the dither: 19 samples'):
+        sc.with_overrides(['/**.sample_rate=1.9'])
+    with pytest.raises(ScenarioError, match=r'/\*\*\.sample_rat: no node'):
+        sc.with_overrides(['/**.sample_rat=2.0'])

@@ -63,6 +63,11 @@ def run(args) -> int:
         report.update(tr.orbit().as_dict())
     else:
         report['final_theta_hat'] = float(tr.final['theta_hat'])
+        period = sc.dither_period()
+        last = tr.t >= tr.t[-1] + sc.h - period
+        if tr.t[-1] + sc.h >= period:
+            # theta_hat oscillates with the dither: its mean over the last whole period
+            report['theta_hat_mean_last_period'] = float(np.mean(tr.theta_hat[last]))
     if args.json:
         print(json.dumps(report, indent=2))
     else:
@@ -80,6 +85,8 @@ def _print_report(r):
         print(f"  distance to the global maximum of psi  {r['distance_to_source']:.6g} m")
     else:
         print(f"  final theta_hat  {r['final_theta_hat']:.6g}")
+        if 'theta_hat_mean_last_period' in r:
+            print(f"  mean of theta_hat over the last dither period  {r['theta_hat_mean_last_period']:.6g}")
     if 'bag' in r:
         print(f"  bag              {r['bag']}")
 

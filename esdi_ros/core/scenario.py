@@ -213,12 +213,16 @@ def parse_override(text: str) -> tuple[str, str, Any]:
     if '=' not in text or '.' not in text.split('=', 1)[0]:
         raise ParameterError(f'--set {text!r}: expected node.param=value, e.g. plant.mass=2.0')
     key, raw = text.split('=', 1)
-    node, param = key.split('.', 1)
+    if key.startswith(SHARED + '.'):
+        node, param = SHARED, key[len(SHARED) + 1:]
+    else:
+        node, param = key.split('.', 1)
+        node = node.strip().lstrip('/')
     try:
         value = yaml.safe_load(raw)
     except yaml.YAMLError:
         raise ParameterError(f'--set {text!r}: the value is not valid YAML') from None
-    return node.strip().lstrip('/'), param.strip(), value
+    return node, param.strip(), value
 
 
 def _sections(doc, source):
@@ -256,8 +260,13 @@ def _build(doc, source, overrides=(), strict=True) -> Scenario:
                                 'and /** for shared values)')
     # overrides (non-strict: integers become doubles where a double is expected)
     over: dict = {}
+    shared_over: set = set()
     for text in overrides:
         node, param, value = parse_override(text)
+        if node == SHARED:
+            shared[param] = value
+            shared_over.add(param)
+            continue
         if node not in graph_nodes and node not in OPTIONAL_NODES:
             raise ParameterError(f'--set {text!r}: no node {node!r} in the {graph} graph '
                                  f'({", ".join(graph_nodes)})')
@@ -293,7 +302,7 @@ def _build(doc, source, overrides=(), strict=True) -> Scenario:
                                     + ', '.join(sorted(table)))
             if key in shared:
                 shared_used.add(key)
-            is_override = key in mine
+            is_override = key in mine or (key in shared_over and key not in sec)
             vals[key] = table[key].validate(value, where, strict and not is_override)
         for spec in table.values():
             if spec.name not in vals and spec.name != 'use_sim_time':
@@ -337,11 +346,13 @@ def _check_consistency(sc: Scenario):
         what = f'the dither period of the highest harmonic, 2 pi epsilon / {m.max_harmonic}'
     else:
         per = 2 * np.pi / sc.values['es_controller']['epsilon']
-        fastest = float(np.max(np.abs(np.linalg.eigvals(SISO_A))))
+        tr, det = float(np.trace(SISO_A)), float(np.linalg.det(SISO_A))
+        disc = tr * tr / 4 - det            # closed form: eigvals of the double root are inexact
+        fastest = abs(tr) / 2 + np.sqrt(disc) if disc >= 0 else np.sqrt(det)
         per = min(per, MIN_SAMPLES_PER_DITHER_PERIOD / fastest)
         what = 'the dither period 2 pi / epsilon and 20 / (fastest plant rate)'
     n = per / h
-    if n < MIN_SAMPLES_PER_DITHER_PERIOD:
+    if n < MIN_SAMPLES_PER_DITHER_PERIOD * (1 - 1e-9):          # rounding of eigvals / periods
         raise ScenarioError(
             f'{src}: {plant}.sample_rate = {1 / h:g} Hz does not resolve the dither: {n:.3g} samples per '
             f'{what} = {per:.4g} s; need >= {MIN_SAMPLES_PER_DITHER_PERIOD}, i.e. sample_rate >= '
