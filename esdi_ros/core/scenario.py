@@ -293,6 +293,8 @@ def _build(doc, source, overrides=(), strict=True) -> Scenario:
             raw['manifold.type'] = MANIFOLD_TYPE.validate(raw['manifold.type'], where, strict)
         table = {s.name: s for s in specs_for(name, raw)}
         table['use_sim_time'] = USE_SIM_TIME
+        for key in shared_over & set(table):      # --set /**.key=value: every node that declares key
+            raw[key] = shared[key]
         vals = {}
         for key, value in raw.items():
             if key not in table:
@@ -302,7 +304,7 @@ def _build(doc, source, overrides=(), strict=True) -> Scenario:
                                     + ', '.join(sorted(table)))
             if key in shared:
                 shared_used.add(key)
-            is_override = key in mine or (key in shared_over and key not in sec)
+            is_override = key in mine or key in shared_over
             vals[key] = table[key].validate(value, where, strict and not is_override)
         for spec in table.values():
             if spec.name not in vals and spec.name != 'use_sim_time':
