@@ -191,6 +191,8 @@ NODE_SPECS: dict[str, list[Spec]] = {
         _s('initial_state', [0.0, 0.0], 'x(0) of eq. (17)', '', length=2),
         SAMPLE_RATE,
         *REALTIME_COMMON,
+        _s('wait_for', ['highpass', 'es_controller'], 'nodes (names relative to the plant\'s namespace) '
+           'whose readiness reports on graph_ready the plant waits for before step 0', min_length=1),
     ],
     'es_controller': [
         _s('epsilon', 0.01, 'dither frequency epsilon: theta = theta_hat + a sin(epsilon t) (eq. 6a)',
@@ -205,13 +207,25 @@ NODE_SPECS: dict[str, list[Spec]] = {
         _s('xi0', 0.0, 'initial low-pass state xi(0)', ''),
         SAMPLE_RATE,
     ],
+    # visualisation (issue 5): see esdi_ros/nodes/field_map.py
+    'field_map': [
+        _s('scenario_file', '', 'scenario file whose field, dither manifold and plant the map shows '
+           '(esdi run passes its generated parameter file)'),
+        _s('region', [0.0, 0.0, 0.0, 0.0], 'x0, x1, y0, y1 of the map; all equal: the square around '
+           "psi's maximizer that esdi landscape uses", 'm', length=4),
+        _s('resolution', 0.1, 'side of a map cell', 'm', low=0.0, low_open=True),
+        _s('path_period', 0.1, 'publish path and the dither marker every this much simulated time',
+           's', low=0.0, low_open=True),
+        _s('path_length', 20000, 'poses kept in path (the oldest are dropped)', 'poses', low=1),
+        _s('marker_points', 96, 'points of the dither curve marker', low=8),
+    ],
     # recorder and replay (issue 4): see esdi_ros/nodes/recorder.py and replay.py
     'recorder': [
         _s('bag', '', 'directory of the rosbag2 bag to write (MCAP); an existing path is refused'),
         _s('topics', ['/clock', 'position', 'velocity', 'signal', 'eta', 'signal_hp', 'force'],
            "topics to record; relative names resolve in the recorder's namespace", min_length=1),
-        _s('scenario_file', '', 'scenario file to store in the bag (its sample rate and mode '
-           'then replace sample_rate and mode here)'),
+        _s('scenario_file', '', 'scenario file to store in the bag (default: the --params-file that is '
+           'a scenario, if any); its sample rate and plant mode replace sample_rate and mode here'),
         _s('chunk_size', 262144, 'uncompressed bytes per MCAP chunk; a crash loses at most one chunk',
            'bytes', low=1024),
         _s('flush_interval', 1.0, 'finish the current chunk at least this often (wall clock)', 's',
