@@ -972,7 +972,8 @@ def write_trajectory(path, traj, namespace: str = '/', qos: dict | None = None, 
     """Write a source-seeking :class:`~esdi_ros.core.simulate.Trajectory` as the bag a
     lockstep run of the node graph records: the topics of :data:`GRAPH_TOPICS`, one
     message each per sample k with stamp and log time t_k, in the order the graph
-    publishes them within a step; the scenario attached.  ``qos`` maps relative topic
+    publishes them within a step, and a last /clock t_N (the plant publishes it when the
+    run is complete); the scenario attached.  ``qos`` maps relative topic
     names to offered QoS profile lists (default: :func:`graph_qos`); ``kw`` go to
     :class:`BagWriter`."""
     sc = traj.scenario
@@ -995,10 +996,13 @@ def write_trajectory(path, traj, namespace: str = '/', qos: dict | None = None, 
     with BagWriter(path, attachments=att, **kw) as w:
         for name, type_name, _, offered in encoders:
             w.add_topic(name, type_name, offered)
-        for k in range(len(traj.t)):
+        n = len(traj.t)
+        for k in range(n):
             t = step_stamp_ns(k, sc.h)
             for name, _, enc, _ in encoders:
                 w.write(name, t, enc(k, t))
+        t = step_stamp_ns(n, sc.h)
+        w.write(resolve_topic('/clock', namespace), t, cdr.encode_clock(t))
     return w.metadata()
 
 
