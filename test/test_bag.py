@@ -125,15 +125,16 @@ def test_offline_bag_opens_with_rosbags_and_values_match(offline_bag, traj):
     n = len(traj.t)
     got = {}
     with AnyReader([offline_bag]) as r:                    # its typestore: from the bag's msgdefs
+        # one message per topic and sample, and the plant's last /clock t_N
         assert {c.topic: c.msgcount for c in r.connections} == {
-            bag.resolve_topic(rel): n for rel in bag.GRAPH_TOPICS}
+            bag.resolve_topic(rel): n + (rel == '/clock') for rel in bag.GRAPH_TOPICS}
         for conn, t, raw in r.messages():
             msg = r.deserialize(raw, conn.msgtype)
             other = jazzy.deserialize_cdr(raw, conn.msgtype)      # the stock Jazzy type store
             got.setdefault(conn.topic, []).append((t, msg, other))
     h_ns = 5_000_000
     for topic, rows in got.items():
-        assert [t for t, _, _ in rows] == [k * h_ns for k in range(n)], topic
+        assert [t for t, _, _ in rows] == [k * h_ns for k in range(n + (topic == '/clock'))], topic
     q = np.array([[m.point.x, m.point.y] for _, m, _ in got['/position']])
     q2 = np.array([[m.point.x, m.point.y] for _, _, m in got['/position']])
     f = np.array([[m.vector.x, m.vector.y] for _, m, _ in got['/force']])
@@ -143,7 +144,7 @@ def test_offline_bag_opens_with_rosbags_and_values_match(offline_bag, traj):
     stamps = [m.header.stamp.sec * 10**9 + m.header.stamp.nanosec for _, m, _ in got['/velocity']]
     assert stamps == [k * h_ns for k in range(n)]
     assert all(m.header.frame_id == 'world' for _, m, _ in got['/position'])
-    assert [m.clock.sec * 10**9 + m.clock.nanosec for _, m, _ in got['/clock']] == stamps
+    assert [m.clock.sec * 10**9 + m.clock.nanosec for _, m, _ in got['/clock']] == stamps + [n * h_ns]
 
 
 def test_offline_bag_opens_with_mcap_reader(offline_bag, traj):

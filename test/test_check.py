@@ -60,8 +60,10 @@ def test_message_counts_complete(bags, capsys):
     n = int(float(HORIZON) * 200)
     assert r['samples'] == n
     for rel, m in r['messages'].items():
-        assert m['count'] == n and m['ok'] and m['missing'] == m['duplicates'] == m['off_grid'] == 0, rel
-        assert m['first_s'] == 0 and m['last_s'] == pytest.approx((n - 1) / 200, abs=1e-12)
+        last = n if rel == '/clock' else n - 1            # the plant's final /clock t_N
+        assert m['count'] == last + 1 and m['ok'] and m['missing'] == m['duplicates'] == m['off_grid'] == 0, rel
+        assert m['first_s'] == 0 and m['last_s'] == pytest.approx(last / 200, abs=1e-12)
+    assert r['message_count_spread'] == 1
 
 
 def test_resimulation(bags, capsys):
@@ -128,7 +130,7 @@ def test_plot_writes_the_figure(bags, tmp_path, capsys):
 def test_simulate_bag_cli(tmp_path, capsys):
     p = tmp_path / 'b'
     assert cli.main(['simulate', str(CONFIG / 'fig4_disk_a1.yaml'), '--duration', '1', '--bag', str(p)]) == 0
-    assert bag.BagReader(p).message_count == 7 * 200
+    assert bag.BagReader(p).message_count == 7 * 200 + 1
     assert cli.main(['simulate', str(CONFIG / 'fig4_disk_a1.yaml'), '--duration', '1', '--bag', str(p)]) == 2
     assert 'refusing to overwrite' in capsys.readouterr().err
     assert cli.main(['simulate', str(CONFIG / 'fig4_disk_a1.yaml'), '--averaged', '--bag', str(tmp_path / 'c')]) == 2
@@ -139,13 +141,13 @@ def test_bag_info_and_compare_cli(bags, capsys):
     capsys.readouterr()
     assert cli.main(['bag', 'info', str(bags['a1']), '--json']) == 0
     info = json.loads(capsys.readouterr().out)
-    assert info['complete'] and info['scenario'] and info['messages'] == 7 * 8000
+    assert info['complete'] and info['scenario'] and info['messages'] == 7 * 8000 + 1
     assert {t['name']: (t['type'], t['messages'], t['metadata_yaml_count']) for t in info['topics']}['/position'] \
         == (cdr.POINT_STAMPED, 8000, 8000)
     assert cli.main(['bag', 'compare', str(bags['a1']), str(bags['a1'])]) == 0
     capsys.readouterr()
     assert cli.main(['bag', 'compare', str(bags['a1']), str(bags['a05']), '--json']) == 1
     res = json.loads(capsys.readouterr().out)['topics']
-    assert res['/clock']['passed'] and res['/clock']['identical_payloads'] == 8000   # same times
+    assert res['/clock']['passed'] and res['/clock']['identical_payloads'] == 8001   # same times
     assert res['position']['log_times_equal'] and not res['position']['passed']
     assert res['position']['max_value_difference'] > 1                            # different runs
