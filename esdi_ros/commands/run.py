@@ -1,0 +1,73 @@
+"""``esdi run``: run a scenario through the ROS 2 node graph (see :mod:`esdi_ros.launch`)."""
+from __future__ import annotations
+
+import json
+import sys
+
+from . import add_scenario_arguments, load_scenario
+
+NAME = 'run'
+HELP = ('run a scenario through the ROS 2 node graph, each node its own process (lockstep: the same '
+        'numbers as esdi simulate; realtime: a fixed-rate timer); report the final state')
+
+
+def add_arguments(p):
+    add_scenario_arguments(p)
+    p.add_argument('--mode', choices=('lockstep', 'realtime'), default=None,
+                   help="lockstep (the plant waits for each force) or realtime (fixed-rate timer); "
+                   "default: the scenario's plant.mode")
+    p.add_argument('--domain-id', type=int, default=None, metavar='N',
+                   help='ROS_DOMAIN_ID for the nodes (default: $ROS_DOMAIN_ID if set, else a random free one '
+                   'in 1..200)')
+    p.add_argument('--discovery-range', default=None, choices=('LOCALHOST', 'SUBNET', 'OFF', 'SYSTEM_DEFAULT'),
+                   help='ROS_AUTOMATIC_DISCOVERY_RANGE (default: $ROS_AUTOMATIC_DISCOVERY_RANGE if set, else LOCALHOST)')
+    p.add_argument('--run-dir', default=None, metavar='DIR',
+                   help='directory for the parameter file and the node logs (default: a new temporary one)')
+    p.add_argument('--no-progress', action='store_true', help='no progress bar')
+    p.add_argument('--json', action='store_true', help="print the plant's summary as JSON")
+
+
+def scenario_of(args):
+    """The scenario of ``args`` with --set, --duration and --mode applied."""
+    sc = load_scenario(args)
+    if args.mode:
+        sc = sc.with_values(sc.plant_node, mode=args.mode)
+    return sc
+
+
+def run(args, extra=()) -> int:
+    from .. import launch
+    sc = scenario_of(args)
+    g = launch.Graph(sc, extra, run_dir=args.run_dir, domain_id=args.domain_id, discovery=args.discovery_range,
+                     progress=False if args.no_progress else None)
+    print(f'esdi run: {sc.source}: {", ".join(s.name for s in g.specs)} on ROS_DOMAIN_ID={g.domain_id} '
+          f'({g.discovery}); logs in {g.run_dir}', file=sys.stderr)
+    res = g.run()
+    if res.removed_shm:
+        print(f'esdi run: removed {len(res.removed_shm)} Fast DDS shared-memory files of killed nodes',
+              file=sys.stderr)
+    if res.returncode == 130:
+        print('esdi run: interrupted; all nodes stopped', file=sys.stderr)
+        return 130
+    if not res.ok:
+        print(f'esdi run: error: {res.message}', file=sys.stderr)
+        if res.log_tail:
+            print(f'--- last lines of {res.logs[res.failed]}:\n{res.log_tail}', file=sys.stderr)
+        return 1
+    s = res.summary
+    if args.json:
+        print(json.dumps({'scenario': sc.source, 'run_dir': str(res.run_dir), 'domain_id': res.domain_id, **s},
+                         indent=2))
+        return 0
+    q = s['final_position']
+    print(f"{sc.source}: {s['mode']} run of the node graph, {s['steps']} steps, {s['t_end']:g} s simulated in "
+          f"{s['wall_s']:.2f} s ({s['steps_per_s']:.0f} steps/s, {s['real_time_factor']:.3g}x real time)")
+    print(f'  final position   ({q[0]:.6g}, {q[1]:.6g}) m')
+    if s['mode'] == 'realtime':
+        print(f"  realtime         {s['achieved_rate_hz']:.1f} of {s['target_rate_hz']:g} Hz, "
+              f"{s['late_steps']} late steps ({100 * s['late_fraction']:.2f} %), timer jitter "
+              f"{s['tick_jitter_ms']:.3f} ms, max lag {s['tick_lag_ms_max']:.2f} ms")
+        print(f"  force age        {s['stale_steps']} steps applied an older force (max "
+              f"{s['force_age_max_samples']} samples); round trip {s['round_trip_ms_mean']:.2f} ms mean, "
+              f"{s['round_trip_ms_max']:.2f} ms max")
+    return 0

@@ -1,0 +1,75 @@
+"""The ``controller`` node: the source-seeking force of eq. (21) / (23).
+
+Subscribes ``signal_hp`` (std_msgs/Float64, y_k - eta_k) and ``position``
+(geometry_msgs/PointStamped, only for its stamp t_k: a Float64 carries no time);
+publishes ``force`` (geometry_msgs/Vector3Stamped, f_k in N, stamp t_k, frame ``world``).
+
+The k-th signal_hp is paired with the k-th position stamp, first in first out: both
+topics are reliable and ordered, and each carries one message per sample, so the pairs
+are exact in lockstep, and in realtime as long as the controller lags by fewer than
+:data:`~esdi_ros.nodes.common.DATA_DEPTH` samples (beyond that the oldest stamps are
+dropped with a warning).  The force law is
+:func:`esdi_ros.core.scenario.force_law_of` (the object ``esdi simulate`` uses),
+evaluated at t_k = k h with k recovered from the stamp; with ``hold_average`` it holds
+the mean of the dither terms over [t_k, t_k + h).
+"""
+from __future__ import annotations
+
+import sys
+from collections import deque
+
+from geometry_msgs.msg import PointStamped, Vector3, Vector3Stamped
+from std_msgs.msg import Float64, Header
+
+from ..core.scenario import force_law_of
+from . import common
+
+
+class Controller(common.EsdiNode):
+    """(position stamp, signal_hp) -> force: one ``ForceLaw.force`` call per pair."""
+
+    KEY = 'controller'
+
+    def build(self, p):
+        self.h = 1.0 / p['sample_rate']
+        self.law = force_law_of(p, self.h)
+        self.stamps: deque = deque()
+        self.signals: deque = deque()
+        self.samples = 0
+        self.dropped = 0
+        self.pub = self.create_publisher(Vector3Stamped, 'force', common.data_qos())
+        self.pos_sub = self.create_subscription(PointStamped, 'position', self.on_position, common.data_qos())
+        self.hp_sub = self.create_subscription(Float64, 'signal_hp', self.on_signal_hp, common.data_qos())
+
+    @common.guarded
+    def on_position(self, msg: PointStamped):
+        self.stamps.append(common.stamp_ns(msg.header.stamp))
+        if len(self.stamps) > common.DATA_DEPTH:
+            self.stamps.popleft()
+            self.dropped += 1
+            if self.dropped == 1:
+                self.get_logger().warning(f'signal_hp lags position by more than {common.DATA_DEPTH} samples: '
+                                          'dropping the oldest stamps')
+        self._pair()
+
+    @common.guarded
+    def on_signal_hp(self, msg: Float64):
+        self.signals.append(msg.data)
+        self._pair()
+
+    def _pair(self):
+        while self.stamps and self.signals:
+            t_ns, y_hp = self.stamps.popleft(), self.signals.popleft()
+            k = common.sample_index(t_ns, self.h)
+            f = self.law.force(k * self.h, y_hp)
+            self.pub.publish(Vector3Stamped(header=Header(stamp=common.stamp_msg(t_ns), frame_id=common.FRAME_ID),
+                                            vector=Vector3(x=float(f[0]), y=float(f[1]), z=0.0)))
+            self.samples += 1
+
+
+def main(args=None) -> int:
+    return common.main(Controller, args)
+
+
+if __name__ == '__main__':
+    sys.exit(main())

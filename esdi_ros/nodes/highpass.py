@@ -1,0 +1,46 @@
+"""The ``highpass`` node: the filter eta' = -omega_h eta + omega_h y of eq. (22).
+
+Subscribes ``signal`` (std_msgs/Float64, y_k); for each sample publishes ``eta``
+(eta_k) and ``signal_hp`` (y_k - eta_k), then advances eta_{k+1} =
+:func:`esdi_ros.core.digital.highpass_step` (exact for y held over h = 1/sample_rate).
+Parameters ``omega_h`` (rad/s), ``eta0`` (eta(0)) and the shared ``sample_rate``.
+"""
+from __future__ import annotations
+
+import sys
+
+from std_msgs.msg import Float64
+
+from ..core.digital import highpass_decay, highpass_step
+from . import common
+
+
+class Highpass(common.EsdiNode):
+    """signal -> eta, signal_hp: one ``highpass_step`` per message."""
+
+    KEY = 'highpass'
+
+    def build(self, p):
+        self.h = 1.0 / p['sample_rate']
+        self.decay = highpass_decay(p['omega_h'], self.h)
+        self.eta = float(p['eta0'])
+        self.samples = 0
+        self.eta_pub = self.create_publisher(Float64, 'eta', common.data_qos())
+        self.hp_pub = self.create_publisher(Float64, 'signal_hp', common.data_qos())
+        self.sub = self.create_subscription(Float64, 'signal', self.on_signal, common.data_qos())
+
+    @common.guarded
+    def on_signal(self, msg: Float64):
+        y, eta = msg.data, self.eta
+        self.eta_pub.publish(Float64(data=eta))
+        self.hp_pub.publish(Float64(data=y - eta))
+        self.eta = highpass_step(eta, y, self.decay)
+        self.samples += 1
+
+
+def main(args=None) -> int:
+    return common.main(Highpass, args)
+
+
+if __name__ == '__main__':
+    sys.exit(main())

@@ -1,0 +1,285 @@
+"""The ``plant`` node: the point mass m q'' = -kappa q' + f of eq. (20), and the clock.
+
+Publishes ``/clock`` (rosgraph_msgs/Clock), ``position`` (geometry_msgs/PointStamped,
+q_k in m) and ``velocity`` (geometry_msgs/Vector3Stamped, q'_k in m/s), stamped t_k = k h
+with frame ``world``; subscribes ``force`` (geometry_msgs/Vector3Stamped, f_k in N).
+Each step is one call of :class:`esdi_ros.core.digital.PlantStep` (exact under the
+zero-order-held force).  The plant runs on wall-clock time; it is the only publisher
+of /clock, which the other nodes follow (``use_sim_time``).
+
+Start
+    The plant publishes sample 0 only when the graph is up and matched: every node in
+    ``wait_for`` has sent its readiness report and all endpoints among them are matched
+    (:mod:`esdi_ros.nodes.common`, "readiness handshake").  After ``start_timeout`` s
+    without that it stops with an error that lists what is missing.
+
+``mode: lockstep`` (default)
+    Step k -> k+1 happens when the force stamped t_k arrives, never otherwise, so the
+    run is deterministic and equals ``esdi simulate`` bit for bit.  A force with any
+    other stamp (a lost, duplicated or reordered sample) stops the plant with an error;
+    so does waiting longer than ``step_timeout`` s, naming the node and topic it waits
+    for and the chain upstream of it.
+
+``mode: realtime``
+    A timer on the steady clock fires every h / real_time_factor s; each tick applies the
+    latest force received (zero-order hold; zero before the first) for one step of h.
+    At the end the plant reports the achieved rate, the timer's jitter, the late ticks
+    (more than half a period behind schedule), the force age in samples (0: the force of
+    the previous sample had arrived in time) and the loop's round-trip latency.
+
+At the end it publishes /clock = t_N, waits until its messages are acknowledged, prints
+one line ``<name>: summary {json}`` on stdout (steps, final position and velocity,
+wall time, rates; the launcher reads it) and exits with code 0.  While running it
+prints ``<name>: step k of N, t = ... s, ...`` once per second (the launcher's progress).
+"""
+from __future__ import annotations
+
+import json
+import sys
+import time
+
+import numpy as np
+from geometry_msgs.msg import Point, PointStamped, Vector3, Vector3Stamped
+from rclpy.duration import Duration
+from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
+from rosgraph_msgs.msg import Clock
+from std_msgs.msg import Header
+
+from ..core.errors import ParameterError
+from ..core.scenario import plant_step_of
+from . import common
+
+#: wall-clock seconds between progress lines
+PROGRESS_PERIOD = 1.0
+#: how long (s, in total) the plant waits at the end for its last messages to be
+#: acknowledged.  The data are sent at once; Fast DDS acknowledges the last sample only
+#: with its next periodic heartbeat (about 2.5 s later, measured), so this is a bounded
+#: grace for retransmissions, not a guarantee.
+ACK_TIMEOUT = 0.5
+RCLError = _rclpy.RCLError
+#: realtime: publish times kept for the round-trip latency (samples)
+SENT_RING = 4096
+
+
+class Plant(common.EsdiNode):
+    """force -> (/clock, position, velocity): one ``PlantStep`` call per step."""
+
+    KEY = 'plant'
+    REPORT = False          # the plant waits for the others; nobody waits for it
+    SIM_TIME = False        # it publishes /clock
+
+    def build(self, p, endpoints: bool = True):
+        """The stepping machinery from the plant's values ``p``; ``endpoints=False`` leaves
+        the state, the publishers (``clock_pub``, ``data_pubs``) and the input subscription
+        (``input_sub``) to a subclass (the siso_plant), which also overrides
+        :meth:`publish_sample`, :meth:`advance`, :meth:`input_name` and :meth:`final_report`."""
+        if self.get_parameter('use_sim_time').value:
+            raise ParameterError('use_sim_time = True: expected false: the plant publishes /clock and '
+                                 'runs on wall-clock time')
+        self.h = 1.0 / p['sample_rate']
+        self.n = int(round(p['duration'] / self.h))            # Scenario.steps
+        if self.n < 1:
+            raise ParameterError(f"duration = {p['duration']!r}: expected at least one sample period "
+                                 f'h = {self.h:g} s')
+        self.mode = p['mode']
+        self.period = self.h / p['real_time_factor']
+        self.start_timeout, self.step_timeout = p['start_timeout'], p['step_timeout']
+        self.k = 0
+        self.state = 'waiting'
+        self.monitor = common.ReadinessMonitor(self, p['wait_for'])
+        self.monitor.on_change = self.check_ready
+        self.created = time.monotonic()
+        self.watchdog = self.create_timer(0.1, self.on_watchdog, clock=common.steady_clock())
+        self.tick_timer = None
+        # realtime bookkeeping
+        self.force = np.zeros(2)                           # the input applied (zero-order hold)
+        self.force_k = -1                                  # the sample it belongs to
+        self.sent_wall = np.zeros(SENT_RING)               # wall time sample k was sent, at k % SENT_RING
+        self.lags, self.ages, self.latencies = [], [], []
+        self.forces_received = self.forces_out_of_order = 0
+        if endpoints:
+            self.step = plant_step_of(p, self.h)
+            self.q = np.array(p['initial_position'], dtype=float)
+            self.v = np.array(p['initial_velocity'], dtype=float)
+            qos = common.data_qos()
+            self.clock_pub = self.create_publisher(Clock, '/clock', qos)
+            self.pos_pub = self.create_publisher(PointStamped, 'position', qos)
+            self.vel_pub = self.create_publisher(Vector3Stamped, 'velocity', qos)
+            self.input_sub = self.create_subscription(Vector3Stamped, 'force', self.on_force, qos)
+            self.data_pubs = (self.clock_pub, self.pos_pub, self.vel_pub)
+
+    # -- start ---------------------------------------------------------------------------
+    def check_ready(self):
+        if self.state == 'waiting' and not self.monitor.problems():
+            self.start()
+
+    def start(self):
+        self.state = 'running'
+        waited = time.monotonic() - self.created
+        self.get_logger().info(f'graph matched after {waited:.2f} s ({", ".join(self.monitor.wanted.values())}); '
+                               f'running {self.n} steps of h = {self.h:g} s ({self.mode})')
+        self.t0 = self.last_print = self.last_force_wall = time.monotonic()
+        self.publish_sample()
+        if self.mode == 'realtime':
+            self.tick_timer = self.create_timer(self.period, self.on_tick, clock=common.steady_clock())
+
+    # -- one sample ----------------------------------------------------------------------------
+    def publish_sample(self):
+        ns = common.step_stamp_ns(self.k, self.h)
+        stamp = common.stamp_msg(ns)
+        header = Header(stamp=stamp, frame_id=common.FRAME_ID)
+        q, v = self.q, self.v
+        self.expected_ns = ns
+        self.sent_at = time.monotonic()
+        self.sent_wall[self.k % SENT_RING] = self.sent_at
+        self.clock_pub.publish(Clock(clock=stamp))
+        self.pos_pub.publish(PointStamped(header=header, point=Point(x=float(q[0]), y=float(q[1]), z=0.0)))
+        self.vel_pub.publish(Vector3Stamped(header=header, vector=Vector3(x=float(v[0]), y=float(v[1]), z=0.0)))
+
+    def advance(self, f):
+        self.q, self.v = self.step(self.q, self.v, f)
+        self.k += 1
+        if self.k == self.n:
+            self.complete()
+        else:
+            self.publish_sample()
+
+    @common.guarded
+    def on_force(self, msg: Vector3Stamped):
+        if self.state != 'running':
+            if self.state == 'waiting':
+                self.fail(f'a force stamped t = {common.stamp_ns(msg.header.stamp) * 1e-9:.9g} s arrived before '
+                          'step 0: is another publisher on the force topic?')
+            return
+        ns = common.stamp_ns(msg.header.stamp)
+        f = np.array((msg.vector.x, msg.vector.y))
+        if self.mode == 'lockstep':
+            if ns != self.expected_ns:
+                self.fail(f'force stamped t = {ns * 1e-9:.9g} s while waiting for the force of step {self.k} '
+                          f'(t = {self.expected_ns * 1e-9:.9g} s): a sample was lost, duplicated or reordered')
+                return
+            self.advance(f)
+            return
+        now = time.monotonic()
+        self.forces_received += 1
+        j = common.sample_index(ns, self.h)
+        if j <= self.force_k or not 0 <= j < self.n:
+            self.forces_out_of_order += 1
+            return
+        self.force, self.force_k, self.last_force_wall = f, j, now
+        self.latencies.append(now - self.sent_wall[j % SENT_RING])
+
+    @common.guarded
+    def on_tick(self):
+        if self.state != 'running':
+            return
+        now = time.monotonic()
+        self.lags.append(now - (self.t0 + (self.k + 1) * self.period))
+        self.ages.append(self.k - self.force_k)             # 0: the force of sample k is here
+        self.advance(self.force)
+
+    # -- watchdog, progress, end -------------------------------------------------------------
+    @common.guarded
+    def on_watchdog(self):
+        now = time.monotonic()
+        if self.state == 'waiting':
+            problems = self.monitor.problems()
+            if not problems:
+                self.start()
+            elif now - self.created > self.start_timeout:
+                more = f' (and {len(problems) - 3} more)' if len(problems) > 3 else ''
+                self.fail(f'the graph is not up and matched after start_timeout = {self.start_timeout:g} s: '
+                          + '; '.join(problems[:3]) + more)
+            return
+        if self.state != 'running':
+            return
+        last = self.sent_at if self.mode == 'lockstep' else self.last_force_wall
+        if now - last > self.step_timeout:
+            self.fail(self.stall_message())
+            return
+        if now - self.last_print >= PROGRESS_PERIOD:
+            self.last_print = now
+            wall = now - self.t0
+            print(f'{self.get_name()}: step {self.k} of {self.n}, t = {self.k * self.h:.6g} s, '
+                  f'{self.k / wall:.0f} steps/s, {self.k * self.h / wall:.3g} x real time', flush=True)
+
+    def _short(self, name: str) -> str:
+        ns = self.get_namespace().rstrip('/') + '/'
+        return name[len(ns):] if name.startswith(ns) else name
+
+    def input_name(self) -> str:
+        """What the plant waits for each step (for messages)."""
+        return 'force'
+
+    def final_report(self) -> tuple:
+        """(summary fields of the final state, the same as text)."""
+        q, v = self.q, self.v
+        return ({'final_position': [float(x) for x in q], 'final_velocity': [float(x) for x in v]},
+                f'q = ({q[0]:.6g}, {q[1]:.6g}) m')
+
+    def stall_message(self) -> str:
+        topic = self.input_sub.topic_name
+        chain = self.monitor.upstream(topic)
+        who = (f"node '{self._short(chain[0][0])}' on topic '{self._short(topic)}'" if chain
+               else f"a publisher on topic '{self._short(topic)}'")
+        up = ''.join(f", which waits for node '{self._short(n)}' on '{self._short(t)}'" for n, t in chain[1:])
+        if self.mode == 'lockstep':
+            what = (f'no {self.input_name()} for step {self.k} (t = {self.k * self.h:.6g} s) within '
+                    f'{self.step_timeout:g} s')
+        else:
+            what = (f'no new {self.input_name()} for {self.step_timeout:g} s (at step {self.k}, '
+                    f't = {self.k * self.h:.6g} s)')
+        return f'{what}; waiting for {who}{up}'
+
+    def complete(self):
+        self.state = 'done'
+        wall = time.monotonic() - self.t0
+        if self.tick_timer is not None:
+            self.tick_timer.cancel()
+        self.clock_pub.publish(Clock(clock=common.stamp_msg(common.step_stamp_ns(self.n, self.h))))
+        final, final_text = self.final_report()
+        s = self.summary(wall, final)
+        print(f'{self.get_name()}: summary {json.dumps(s)}', flush=True)
+        text = (f"done: {self.n} steps, t = {s['t_end']:g} s in {wall:.2f} s wall ({s['steps_per_s']:.0f} steps/s, "
+                f"{s['real_time_factor']:.3g} x real time); {final_text}")
+        if self.mode == 'realtime':
+            text += (f"; realtime: {s['achieved_rate_hz']:.1f} of {s['target_rate_hz']:g} Hz, "
+                     f"{s['late_steps']} late steps ({100 * s['late_fraction']:.2f} %), jitter "
+                     f"{s['tick_jitter_ms']:.3f} ms, stale forces {s['stale_steps']}, force age max "
+                     f"{s['force_age_max_samples']} samples, round trip {s['round_trip_ms_mean']:.2f} ms mean")
+        self.get_logger().info(text)
+        deadline = time.monotonic() + ACK_TIMEOUT
+        try:
+            for pub in self.data_pubs:
+                pub.wait_for_all_acked(Duration(seconds=max(deadline - time.monotonic(), 0.0)))
+        except RCLError:                # stopped (SIGINT) meanwhile: the context is gone
+            pass
+        self.finish(0)
+
+    def summary(self, wall: float, final: dict) -> dict:
+        s = {'node': self.get_name(), 'mode': self.mode, 'steps': self.n, 'h': self.h, 't_end': self.n * self.h,
+             **final, 'wall_s': wall, 'steps_per_s': self.n / wall, 'real_time_factor': self.n * self.h / wall}
+        if self.mode == 'realtime':
+            lags = np.array(self.lags)
+            ages = np.array(self.ages)
+            lat = np.array(self.latencies) if self.latencies else np.zeros(1)
+            intervals = np.diff(lags) if lags.size > 1 else np.zeros(1)
+            late = int(np.sum(lags > self.period / 2))
+            s.update({'target_rate_hz': 1.0 / self.period, 'achieved_rate_hz': self.n / wall,
+                      'late_steps': late, 'late_fraction': late / max(lags.size, 1),
+                      'tick_jitter_ms': float(np.std(intervals) * 1e3),
+                      'tick_lag_ms_max': float(lags.max() * 1e3) if lags.size else 0.0,
+                      'stale_steps': int(np.sum(ages >= 1)),
+                      'force_age_max_samples': int(ages.max()) if ages.size else 0,
+                      'force_age_mean_samples': float(ages.mean()) if ages.size else 0.0,
+                      'round_trip_ms_mean': float(lat.mean() * 1e3), 'round_trip_ms_max': float(lat.max() * 1e3),
+                      'forces_received': self.forces_received, 'forces_out_of_order': self.forces_out_of_order})
+        return s
+
+
+def main(args=None) -> int:
+    return common.main(Plant, args)
+
+
+if __name__ == '__main__':
+    sys.exit(main())

@@ -1,0 +1,52 @@
+"""The ``sensor`` node: y_k = psi(q_k) (+ optional Gaussian noise) for each position.
+
+Subscribes ``position`` (geometry_msgs/PointStamped, q_k at t_k), publishes ``signal``
+(std_msgs/Float64, y_k).  psi is the scenario's field (``field.type``, ``field.*``:
+eq. 36 ``paper_eq36``, ``gaussians``); ``noise_std`` > 0 adds N(0, noise_std^2) noise from
+``numpy.random.default_rng(noise_seed)``, one draw per sample
+(:class:`esdi_ros.core.sensor.SensorNoise`): the same seed gives the same sequence as
+``esdi simulate``.
+"""
+from __future__ import annotations
+
+import sys
+
+import numpy as np
+from geometry_msgs.msg import PointStamped
+from std_msgs.msg import Float64
+
+from ..core.errors import ParameterError
+from ..core.scenario import field_of
+from ..core.sensor import SensorNoise
+from . import common
+
+
+class Sensor(common.EsdiNode):
+    """position -> signal: one ``field.psi`` call (and one noise draw) per message."""
+
+    KEY = 'sensor'
+
+    def build(self, p):
+        self.field = field_of(p)
+        if self.field.dim != 2:
+            raise ParameterError(f"field.type = {p['field.type']!r}: the sensor measures a 2-D field; "
+                                 "expected 'paper_eq36' or 'gaussians'")
+        self.noise = SensorNoise.from_params(p)
+        self.samples = 0
+        self.pub = self.create_publisher(Float64, 'signal', common.data_qos())
+        self.sub = self.create_subscription(PointStamped, 'position', self.on_position, common.data_qos())
+
+    @common.guarded
+    def on_position(self, msg: PointStamped):
+        q = np.array((msg.point.x, msg.point.y))
+        y = float(self.field.psi(q)) + self.noise.sample()
+        self.pub.publish(Float64(data=y))
+        self.samples += 1
+
+
+def main(args=None) -> int:
+    return common.main(Sensor, args)
+
+
+if __name__ == '__main__':
+    sys.exit(main())
