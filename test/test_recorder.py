@@ -201,14 +201,14 @@ def test_write_error_is_one_line_and_the_bag_stays_readable(tmp_path):
 def test_bad_parameters_stop_with_one_line(tmp_path):
     rec = recorder(tmp_path / 'b', 'chunk_size:=10')
     code, err = rec.wait(timeout=30), rec.stderr.read()
-    assert code == 2 and 'recorder: error: recorder.chunk_size = 10: expected an integer >= 1024 [bytes]' in err
+    assert code == 2 and 'recorder: error: chunk_size = 10: expected an integer >= 1024 [bytes]' in err
     (tmp_path / 'exists').mkdir()
     rec = recorder(tmp_path / 'exists')
     code, err = rec.wait(timeout=30), rec.stderr.read()
     assert code == 2 and 'already exists; refusing to overwrite' in err and 'Traceback' not in err
     rec = recorder(tmp_path / 'c', 'mode:=fast')
     code, err = rec.wait(timeout=30), rec.stderr.read()
-    assert code == 2 and "recorder.mode = 'fast': expected one of 'lockstep', 'realtime'" in err
+    assert code == 2 and "recorder: error: mode = 'fast': expected one of 'lockstep', 'realtime'" in err
 
 
 # --- the stand-in publisher --------------------------------------------------------------

@@ -117,8 +117,8 @@ def test_loop_until_stopped(original, tmp_path):
 
 
 def test_bad_options_are_one_line_errors(original, tmp_path):
-    for opts, text in ((['--topics', '/nope'], 'replay.topics: /nope not in'),
-                       (['--rate', '0'], 'replay.rate = 0.0: expected a floating-point number > 0'),
+    for opts, text in ((['--topics', '/nope'], 'replay: error: topics: /nope not in'),
+                       (['--rate', '0'], 'replay: error: rate = 0.0: expected a floating-point number > 0'),
                        (['--start-offset', '100'], 'no message of')):
         rp = subprocess.run([str(BIN / 'esdi'), 'replay', str(original), *opts], capture_output=True, text=True,
                             timeout=60)

@@ -90,3 +90,37 @@ def print_info(rep):
         if t['metadata_yaml_count'] is not None and t['metadata_yaml_count'] != t['messages']:
             mismatch = f" (metadata.yaml says {t['metadata_yaml_count']})"
         print(f"  {t['name']:16s} {t['type']:34s} {t['messages']:8d} msgs{mismatch}  {q}")
+
+
+# --- esdi run --bag ------------------------------------------------------------------------
+
+def recorder_node(path):
+    """The recorder as an extra node of ``esdi run`` (:class:`esdi_ros.launch.NodeSpec`):
+    the plant waits for its subscriptions before step 0; it stores the run's scenario
+    (the params.yaml every node gets).  Refuses an existing ``path`` before anything starts."""
+    import os
+    import pathlib
+
+    from .. import launch
+    from ..core import bag
+    path = pathlib.Path(path).resolve()
+    if os.path.lexists(path):
+        raise bag.BagExistsError(f'--bag {path}: already exists; refusing to overwrite a bag '
+                                 '(choose another path or remove it)')
+    return launch.NodeSpec('recorder', params={'bag': str(path)}, wait=True, ends_itself=False)
+
+
+def report_recording(path, grid: int = 120) -> int:
+    """After ``esdi run --bag``: print the check's summary and write the plot next to the
+    bag (``PATH.png``); 1 if the recording is incomplete (gaps, duplicates), else 0."""
+    import pathlib
+
+    from ..core import bag, checks
+    from . import check, plot
+    run = bag.read_run(path)
+    report = checks.check_run(run, expect='any')
+    print(check.summary(report))
+    png = pathlib.Path(str(pathlib.Path(path)).rstrip('/') + '.png')
+    plot.plot_run(run, png, grid=grid, report=report)
+    print(f'  plot             {png}')
+    return 0 if report['checks']['messages'] else 1

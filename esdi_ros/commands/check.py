@@ -84,7 +84,7 @@ def summary(r: dict) -> str:
     lines.append(f"  converged to the global maximum: {verdict} (tolerance {tol:g} m)")
     if r['first_within_tolerance_s'] is not None:
         stay = (f", stays within from t = {r['settled_within_tolerance_s']:.4g} s"
-                if r['settled_within_tolerance_s'] is not None else ', but leaves again at the end')
+                if r['settled_within_tolerance_s'] is not None else ', but is outside again at the end')
         lines.append(f"  one-period mean of q first within {tol:g} m of the final centre at "
                      f"t = {r['first_within_tolerance_s']:.4g} s{stay}")
     msgs = r['messages']

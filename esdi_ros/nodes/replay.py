@@ -33,7 +33,8 @@ from rclpy.signals import SignalHandlerOptions
 
 from ..core import bag, cdr
 from ..core.errors import EsdiError, ParameterError
-from .recorder import declare_parameters, install_stop_handlers, message_class
+from . import common
+from .recorder import install_stop_handlers, message_class
 
 NODE = 'replay'
 #: sleep until this close to a message's time, then wait actively (time.sleep overshoots
@@ -68,11 +69,11 @@ class PlayReport:
 class Replay(Node):
     """See the module docstring."""
 
-    def __init__(self, **kw):
+    def __init__(self, argv=None, **kw):
         super().__init__(NODE, **kw)
-        p = declare_parameters(self, NODE)
+        p = common.declare_parameters(self, NODE, argv)
         if not p['bag']:
-            raise ParameterError("replay.bag = '': expected the bag to play")
+            raise ParameterError("bag = '': expected the bag to play")
         self.p = p
         self.reader = bag.BagReader(p['bag'])
         for note in self.reader.notes:
@@ -80,7 +81,7 @@ class Replay(Node):
         wanted = [t for t in p['topics'] if t]
         unknown = [t for t in wanted if t not in self.reader.topics]
         if unknown:
-            raise ParameterError(f'replay.topics: {", ".join(unknown)} not in {p["bag"]} (it has '
+            raise ParameterError(f'topics: {", ".join(unknown)} not in {p["bag"]} (it has '
                                  f'{", ".join(self.reader.topics)})')
         topics = wanted or list(self.reader.topics)
         if p['clock_rate'] > 0:
@@ -98,7 +99,7 @@ class Replay(Node):
         start = self.reader.start_time + int(round(p['start_offset'] * 1e9))
         self.messages = [m for m in self.reader.messages(topics) if m.log_time >= start]
         if not self.messages:
-            raise ParameterError(f'replay.start_offset = {p["start_offset"]!r}: no message of '
+            raise ParameterError(f'start_offset = {p["start_offset"]!r}: no message of '
                                  f'{", ".join(topics)} after it in {p["bag"]}')
 
     def wait_for_subscribers(self, stop: threading.Event):
@@ -171,13 +172,14 @@ class Replay(Node):
 
 def run(parameter_overrides=None, args=None) -> int:
     """Start rclpy, play, stop; SIGINT / SIGTERM stop the playback cleanly."""
-    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    argv = sys.argv if args is None else args
+    rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
     stop = threading.Event()
     install_stop_handlers(stop)
     node = None
     code = 0
     try:
-        node = Replay(parameter_overrides=parameter_overrides or [])
+        node = Replay(argv, parameter_overrides=parameter_overrides or [])
         node.wait_for_subscribers(stop)
         rep = node.play(stop)
         unacked = node.wait_acked()

@@ -1,0 +1,241 @@
+"""Recorder benchmark: how many messages per second the recorder node writes (raw CDR into
+MCAP with zstd), against the mcap library writing the same pre-serialized bytes with no
+ROS in between; and the bag size per simulated minute.
+
+Measured side by side in one run, on the messages of the Fig. 4 scenario
+(config/fig4_disk_a1.yaml, 7 topics, h = 5 ms; CDR from ``esdi_ros.core.cdr``):
+
+1. ``mcap only``: :class:`esdi_ros.core.bag.BagWriter` (mcap's Writer, zstd chunks of
+   256 KiB, message indexes, summary) writing the pre-serialized messages in a loop;
+2. ``bare subscriber``: a separate process with raw subscriptions on the same rclpy
+   executor (EventsExecutor) that only counts what arrives -- the rate at which rclpy
+   hands messages to Python here;
+3. ``recorder``: the recorder node (a separate process) recording the same stream.
+
+For 2 and 3 a publisher process sends the pre-serialized messages (``publish(bytes)``)
+as fast as it can, all queues deep enough to hold everything (nothing is dropped); the
+rate is the number of messages over the span of their arrival times at the receiver.
+If the receiver's span is not clearly longer than the publisher's, the publisher was
+the limit and the receiver's rate is a lower bound (flagged).  The machine is shared:
+best of ``--repeat`` runs, load average printed.
+
+    .venv/bin/python bench/recorder.py [--steps 20000] [--repeat 2]
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import pathlib
+import random
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+
+ROOT = pathlib.Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from esdi_ros.core import bag, scenario, simulate  # noqa: E402
+
+BIN = pathlib.Path(sys.executable).parent
+
+
+def messages(steps: int):
+    """(topic, log_time, bytes) of `steps` samples of Fig. 4, in the graph's order."""
+    sc = scenario.load(ROOT / 'config' / 'fig4_disk_a1.yaml', [f'plant.duration={steps / 200.0!r}'])
+    tmp = pathlib.Path(tempfile.mkdtemp()) / 'src'
+    bag.write_trajectory(tmp, simulate.run_digital(sc))
+    r = bag.BagReader(tmp)
+    out = [(m.topic, m.log_time, m.data) for m in r.messages()]
+    types = {t: i.type for t, i in r.topics.items()}
+    shutil.rmtree(tmp.parent)
+    return out, types
+
+
+def mcap_only(msgs, types, workdir):
+    path = workdir / f'mcap_only_{random.randrange(1 << 30)}'
+    t0 = time.perf_counter()
+    with bag.BagWriter(path) as w:
+        for topic, type_name in types.items():
+            w.add_topic(topic, type_name)
+        for topic, t, data in msgs:
+            w.write(topic, t, data)
+    dt = time.perf_counter() - t0
+    shutil.rmtree(path)
+    return {'messages': len(msgs), 'seconds': dt, 'msgs_per_s': len(msgs) / dt}
+
+
+# --- the ROS side: a publisher and a counting subscriber (this file as a script) -------------
+
+def _publisher(dump, types_json):
+    import pickle
+
+    import rclpy
+    from rclpy.duration import Duration
+    from rclpy.node import Node
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
+
+    from esdi_ros.nodes.recorder import message_class
+    types = json.loads(types_json)
+    with open(dump, 'rb') as fh:
+        msgs = pickle.load(fh)
+    rclpy.init()
+    node = Node('bench_publisher')
+    qos = QoSProfile(depth=len(msgs), reliability=ReliabilityPolicy.RELIABLE)
+    pubs = {t: node.create_publisher(message_class(ty), t, qos) for t, ty in types.items()}
+    deadline = time.monotonic() + 60
+    while min(p.get_subscription_count() for p in pubs.values()) < 1:
+        if time.monotonic() > deadline:
+            sys.exit('bench publisher: no subscriber')
+        time.sleep(0.01)
+    time.sleep(1.0)                                    # let every endpoint match both ways
+    t0 = time.time_ns()
+    for topic, _, data in msgs:
+        pubs[topic].publish(data)
+    t1 = time.time_ns()
+    for p in pubs.values():
+        p.wait_for_all_acked(Duration(seconds=120))
+    print(json.dumps({'first_ns': t0, 'last_ns': t1}), flush=True)
+    time.sleep(0.5)
+    node.destroy_node()
+    rclpy.try_shutdown()
+
+
+def _counter(types_json, expected):
+    import rclpy
+    from rclpy.node import Node
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
+
+    from esdi_ros.nodes import common
+    from esdi_ros.nodes.recorder import message_class
+    types = json.loads(types_json)
+    rclpy.init()
+    node = Node('bench_counter')
+    state = {'n': 0, 'first': None, 'last': None}
+
+    def cb(data):
+        now = time.time_ns()
+        if state['first'] is None:
+            state['first'] = now
+        state['last'] = now
+        state['n'] += 1
+    qos = QoSProfile(depth=expected, reliability=ReliabilityPolicy.RELIABLE)
+    for t, ty in types.items():
+        node.create_subscription(message_class(ty), t, cb, qos, raw=True)
+    ex = common.make_executor()
+    ex.add_node(node)
+    deadline = time.monotonic() + 300
+    while state['n'] < expected and time.monotonic() < deadline:
+        ex.spin_once(timeout_sec=0.1)
+    print(json.dumps({'count': state['n'], 'first_ns': state['first'], 'last_ns': state['last']}), flush=True)
+    node.destroy_node()
+    rclpy.try_shutdown()
+
+
+def _env():
+    env = dict(os.environ)
+    env['ROS_DOMAIN_ID'] = str(random.randint(1, 200))
+    env.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+    return env
+
+
+def through_ros(kind, msgs, types, workdir):
+    import pickle
+    dump = workdir / 'msgs.pkl'
+    if not dump.exists():
+        with open(dump, 'wb') as fh:
+            pickle.dump(msgs, fh)
+    env = _env()
+    types_json = json.dumps(types)
+    if kind == 'recorder':
+        path = workdir / f'rec_{random.randrange(1 << 30)}'
+        topics = '[' + ','.join(f"'{t}'" for t in types) + ']'
+        rx = subprocess.Popen([str(BIN / 'recorder'), '--ros-args', '-p', f'bag:={path}', '-p', f'topics:={topics}',
+                               '-p', f'queue_depth:={len(msgs)}'], env=env, stdout=subprocess.PIPE,
+                              stderr=subprocess.PIPE, text=True)
+    else:
+        rx = subprocess.Popen([sys.executable, __file__, '--counter', types_json, str(len(msgs))], env=env,
+                              stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    tx = subprocess.run([sys.executable, __file__, '--publisher', str(dump), types_json], env=env,
+                        capture_output=True, text=True, timeout=600)
+    if tx.returncode != 0:
+        rx.kill()
+        raise RuntimeError(tx.stderr)
+    pub = json.loads(tx.stdout.strip().splitlines()[-1])
+    if kind == 'recorder':
+        time.sleep(0.5)
+        rx.send_signal(2)
+        rx.communicate(timeout=120)
+        r = bag.BagReader(path)
+        arrivals = [m.publish_time for m in r.messages()]
+        count, first, last = r.message_count, min(arrivals), max(arrivals)
+        size = sum(f.stat().st_size for f in path.iterdir())
+        shutil.rmtree(path)
+    else:
+        out, _ = rx.communicate(timeout=300)
+        res = json.loads(out.strip().splitlines()[-1])
+        count, first, last, size = res['count'], res['first_ns'], res['last_ns'], None
+    span = (last - first) / 1e9
+    pub_span = (pub['last_ns'] - pub['first_ns']) / 1e9
+    return {'messages': count, 'lost': len(msgs) - count, 'seconds': span, 'msgs_per_s': count / span,
+            'publisher_seconds': pub_span, 'publisher_bound': span < 1.2 * pub_span, 'bag_bytes': size}
+
+
+def bag_size_per_minute(workdir, seconds=60.0):
+    sc = scenario.load(ROOT / 'config' / 'fig4_disk_a1.yaml', [f'plant.duration={seconds!r}'])
+    path = workdir / 'size'
+    bag.write_trajectory(path, simulate.run_digital(sc))
+    size = sum(f.stat().st_size for f in path.iterdir())
+    shutil.rmtree(path)
+    return size * 60.0 / seconds
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
+    ap.add_argument('--steps', type=int, default=20000, help='samples of the 7 topics (default 20000)')
+    ap.add_argument('--repeat', type=int, default=2, help='best of this many runs (default 2)')
+    ap.add_argument('--json', action='store_true')
+    args = ap.parse_args()
+    msgs, types = messages(args.steps)
+    workdir = pathlib.Path(tempfile.mkdtemp(prefix='esdi_bench_'))
+    try:
+        res = {}
+        for name, fn in (('mcap_only', lambda: mcap_only(msgs, types, workdir)),
+                         ('bare_subscriber', lambda: through_ros('counter', msgs, types, workdir)),
+                         ('recorder', lambda: through_ros('recorder', msgs, types, workdir))):
+            runs = [fn() for _ in range(args.repeat)]
+            res[name] = max(runs, key=lambda r: r['msgs_per_s'])
+        res['ratio_recorder_to_mcap'] = res['recorder']['msgs_per_s'] / res['mcap_only']['msgs_per_s']
+        res['ratio_recorder_to_bare_subscriber'] = res['recorder']['msgs_per_s'] / res['bare_subscriber']['msgs_per_s']
+        res['bag_bytes_per_simulated_minute'] = bag_size_per_minute(workdir)
+        res['messages_per_simulated_minute'] = 7 * 200 * 60 + 1
+        res['load_average'] = os.getloadavg()
+    finally:
+        shutil.rmtree(workdir, ignore_errors=True)
+    if args.json:
+        print(json.dumps(res, indent=2))
+        return
+    print(f'{len(msgs)} messages ({args.steps} samples x 7 topics of Fig. 4), best of {args.repeat}; '
+          f'load average {res["load_average"][0]:.2f}')
+    for name in ('mcap_only', 'bare_subscriber', 'recorder'):
+        r = res[name]
+        flag = ' (publisher-bound: a lower bound)' if r.get('publisher_bound') else ''
+        lost = f', {r["lost"]} lost' if 'lost' in r else ''
+        pub = f', publisher {r["publisher_seconds"]:.2f} s' if 'publisher_seconds' in r else ''
+        print(f'  {name:16s} {r["msgs_per_s"]:9.0f} msgs/s  ({r["seconds"]:.2f} s{lost}{pub}){flag}')
+    print(f'  recorder / mcap only        = {res["ratio_recorder_to_mcap"]:.2f}')
+    print(f'  recorder / bare subscriber  = {res["ratio_recorder_to_bare_subscriber"]:.2f}')
+    mb = res['bag_bytes_per_simulated_minute'] / 1e6
+    print(f'  bag size: {mb:.2f} MB per simulated minute ({res["messages_per_simulated_minute"]} messages, '
+          f'{res["bag_bytes_per_simulated_minute"] / res["messages_per_simulated_minute"]:.1f} B/message)')
+
+
+if __name__ == '__main__':
+    if len(sys.argv) > 1 and sys.argv[1] == '--publisher':
+        _publisher(sys.argv[2], sys.argv[3])
+    elif len(sys.argv) > 1 and sys.argv[1] == '--counter':
+        _counter(sys.argv[2], int(sys.argv[3]))
+    else:
+        main()
