@@ -6,6 +6,8 @@ Horizons: 40 s for a = 1 (then 0.014 m from the source; at 30 s still 1.3 m) and
 for a = 1/2 (trapped at (-1.93, 1.93) since ~20 s), as `esdi simulate --duration` shows.
 """
 import pathlib
+import subprocess
+import sys
 
 import numpy as np
 import pytest
@@ -13,19 +15,32 @@ import pytest
 from esdi_ros.core import bag, checks, scenario, simulate
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
+BIN = pathlib.Path(sys.executable).parent
 pytestmark = pytest.mark.ros
 
 CASES = {'a1': ('fig4_disk_a1.yaml', 40.0, 'converged'), 'a05': ('fig4_disk_a05.yaml', 30.0, 'trapped')}
 
 
 def _record(name, tmp_path_factory):
+    """a1 through ``esdi run --bag`` (the command line), a05 through the launcher's API."""
     from esdi_ros import launch
     from esdi_ros.commands.bag import recorder_node
     cfg, horizon, expect = CASES[name]
     d = tmp_path_factory.mktemp(name)
     sc = scenario.load(ROOT / 'config' / cfg, [f'plant.duration={horizon!r}'])
-    res = launch.run_graph(sc, [recorder_node(d / 'ros')], progress=False)
-    assert res.ok, res.message + '\n' + res.log_tail
+    if name == 'a1':
+        cmd = [str(BIN / 'esdi'), 'run', str(ROOT / 'config' / cfg), '--duration', str(horizon), '--bag',
+               str(d / 'ros'), '--no-progress']
+        r = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
+        assert r.returncode == 0, r.stderr
+        # the check's summary and the plot next to the bag
+        assert 'PASSED: messages, outcome' in r.stdout and 'converged to the global maximum: yes' in r.stdout
+        assert (d / 'ros.png').stat().st_size > 10_000
+        again = subprocess.run(cmd, capture_output=True, text=True, timeout=60)
+        assert again.returncode == 2 and 'already exists; refusing to overwrite' in again.stderr
+    else:
+        res = launch.run_graph(sc, [recorder_node(d / 'ros')], progress=False)
+        assert res.ok, res.message + '\n' + res.log_tail
     tr = simulate.run_digital(sc)
     bag.write_trajectory(d / 'offline', tr)
     return name, d / 'ros', d / 'offline', tr, expect
@@ -49,7 +64,7 @@ def recorded(request):
 def test_check_verdicts_on_the_ros_bags(recorded):
     name, ros, _, _, expect = recorded
     run = bag.read_run(ros)
-    assert run.scenario is not None and 'fig4_disk' in run.scenario.source     # stored by the recorder
+    assert run.scenario is not None and run.scenario.source.startswith(str(ROOT / 'config' / CASES[name][0]))
     r = checks.check_run(run, expect=expect)
     assert r['passed'] and r['checks'] == {'messages': True, 'outcome': True}, r
     if name == 'a1':

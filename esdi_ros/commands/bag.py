@@ -110,17 +110,19 @@ def recorder_node(path):
     return launch.NodeSpec('recorder', params={'bag': str(path)}, wait=True, ends_itself=False)
 
 
-def report_recording(path, grid: int = 120) -> int:
-    """After ``esdi run --bag``: print the check's summary and write the plot next to the
-    bag (``PATH.png``); 1 if the recording is incomplete (gaps, duplicates), else 0."""
+def report_recording(path, grid: int = 120, text: bool = True) -> tuple:
+    """After ``esdi run --bag``: write the plot next to the bag (``PATH.png``) and print
+    the check's summary (``text``); returns (exit code, check report): 1 if the
+    recording is incomplete (gaps, duplicates), else 0."""
     import pathlib
 
     from ..core import bag, checks
     from . import check, plot
     run = bag.read_run(path)
     report = checks.check_run(run, expect='any')
-    print(check.summary(report))
     png = pathlib.Path(str(pathlib.Path(path)).rstrip('/') + '.png')
-    plot.plot_run(run, png, grid=grid, report=report)
-    print(f'  plot             {png}')
-    return 0 if report['checks']['messages'] else 1
+    report['plot'] = plot.plot_run(run, png, grid=grid, report=report)
+    if text:
+        print(check.summary(report))
+        print(f'  plot             {png}')
+    return (0 if report['checks']['messages'] else 1), report

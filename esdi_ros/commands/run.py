@@ -25,6 +25,8 @@ def add_arguments(p):
                    help='directory for the parameter file and the node logs (default: a new temporary one)')
     p.add_argument('--no-progress', action='store_true', help='no progress bar')
     p.add_argument('--json', action='store_true', help="print the plant's summary as JSON")
+    p.add_argument('--bag', metavar='PATH', help='record the run with the recorder node into this rosbag2 bag '
+                   '(refused if it exists); at the end print esdi check\'s summary and write the plot PATH.png')
 
 
 def scenario_of(args):
@@ -38,6 +40,9 @@ def scenario_of(args):
 def run(args, extra=()) -> int:
     from .. import launch
     sc = scenario_of(args)
+    if args.bag:
+        from .bag import recorder_node
+        extra = [*extra, recorder_node(args.bag)]
     g = launch.Graph(sc, extra, run_dir=args.run_dir, domain_id=args.domain_id, discovery=args.discovery_range,
                      progress=False if args.no_progress else None)
     print(f'esdi run: {sc.source}: {", ".join(s.name for s in g.specs)} on ROS_DOMAIN_ID={g.domain_id} '
@@ -56,9 +61,12 @@ def run(args, extra=()) -> int:
         return 1
     s = res.summary
     if args.json:
-        print(json.dumps({'scenario': sc.source, 'run_dir': str(res.run_dir), 'domain_id': res.domain_id, **s},
-                         indent=2))
-        return 0
+        out, code = {'scenario': sc.source, 'run_dir': str(res.run_dir), 'domain_id': res.domain_id, **s}, 0
+        if args.bag:
+            from .bag import report_recording
+            code, out['bag_check'] = report_recording(args.bag, text=False)
+        print(json.dumps(out, indent=2))
+        return code
     q = s['final_position']
     print(f"{sc.source}: {s['mode']} run of the node graph, {s['steps']} steps, {s['t_end']:g} s simulated in "
           f"{s['wall_s']:.2f} s ({s['steps_per_s']:.0f} steps/s, {s['real_time_factor']:.3g}x real time)")
@@ -70,4 +78,7 @@ def run(args, extra=()) -> int:
         print(f"  force age        {s['stale_steps']} steps applied an older force (max "
               f"{s['force_age_max_samples']} samples); round trip {s['round_trip_ms_mean']:.2f} ms mean, "
               f"{s['round_trip_ms_max']:.2f} ms max")
+    if args.bag:
+        from .bag import report_recording
+        return report_recording(args.bag)[0]
     return 0

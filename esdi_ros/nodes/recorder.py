@@ -140,7 +140,7 @@ class Recorder(Node):
                 with open(f, encoding='utf-8') as fh:
                     first = fh.readline()
                 if first.startswith(GENERATED):             # esdi run's params.yaml: name the original
-                    sc = dataclasses.replace(sc, source=f'{first[len(GENERATED):].strip()} (via {f})')
+                    sc = dataclasses.replace(sc, source=first[len(GENERATED):].strip())
                 return sc
         return None
 
