@@ -7,7 +7,8 @@ publishes /clock (rosgraph_msgs/Clock), position (PointStamped, x = k) and signa
 (0: as fast as possible), after every topic has a subscriber.  Its queues are deep
 (100 000) so that nothing is lost between it and the recorder: these tests are about
 the recorder.  With --burst it publishes everything at once, then waits until every
-message is acknowledged by the recorder's DDS readers and prints ACKED.
+message is acknowledged by the recorder's DDS readers and prints ACKED.  With
+``--drop A B`` it publishes no signal for A <= k < B (a loss upstream).
 """
 import os
 import pathlib
@@ -198,6 +199,23 @@ def test_write_error_is_one_line_and_the_bag_stays_readable(tmp_path):
     assert bag.BagReader(path).complete
 
 
+def test_realtime_counts_restart_at_the_clock_after_a_loss(tmp_path):
+    """Realtime: a Float64 message belongs to step n by count, checked against the latest
+    /clock; 150 lost signals (more than the window of 100 steps) restart the count."""
+    from esdi_ros.core import bag
+    path = tmp_path / 'b'
+    rec = recorder(path, 'mode:=realtime')
+    pub = publisher(600, 400, '--drop', '200', '350')
+    assert pub.wait(timeout=60) == 0, pub.stderr.read()
+    time.sleep(0.3)
+    code, err = stop(rec)
+    assert code == 0 and 'count restarted at the latest /clock: /signal 1x' in err, err
+    r = bag.BagReader(path)
+    ks = samples(r, '/signal')
+    assert ks == list(range(200)) + list(range(350, 600))
+    assert [m[2] for m in r.topic_messages('/signal')] == [k * H_NS for k in ks]
+
+
 def test_bad_parameters_stop_with_one_line(tmp_path):
     rec = recorder(tmp_path / 'b', 'chunk_size:=10')
     code, err = rec.wait(timeout=30), rec.stderr.read()
@@ -213,7 +231,7 @@ def test_bad_parameters_stop_with_one_line(tmp_path):
 
 # --- the stand-in publisher --------------------------------------------------------------
 
-def _publish(steps, rate, burst):
+def _publish(steps, rate, burst, drop=(0, 0)):
     import rclpy
     from geometry_msgs.msg import PointStamped
     from rclpy.duration import Duration
@@ -238,7 +256,8 @@ def _publish(steps, rate, burst):
         p = PointStamped()
         p.header.stamp, p.header.frame_id, p.point.x = c.clock, 'world', float(k)
         pubs[1].publish(p)
-        pubs[2].publish(Float64(data=float(k)))
+        if not drop[0] <= k < drop[1]:
+            pubs[2].publish(Float64(data=float(k)))
         if rate > 0:
             time.sleep(max(0.0, start + (k + 1) / rate - time.monotonic()))
     if burst:
@@ -251,5 +270,9 @@ def _publish(steps, rate, burst):
 
 
 if __name__ == '__main__':
-    _publish(int(sys.argv[1]), float(sys.argv[2]), '--burst' in sys.argv)
+    drop = (0, 0)
+    if '--drop' in sys.argv:
+        i = sys.argv.index('--drop')
+        drop = (int(sys.argv[i + 1]), int(sys.argv[i + 2]))
+    _publish(int(sys.argv[1]), float(sys.argv[2]), '--burst' in sys.argv, drop)
     os._exit(0)

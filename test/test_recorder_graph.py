@@ -116,3 +116,19 @@ def test_ros_bag_opens_with_rosbags_and_mcap(a05):
         assert mr.get_header().profile == 'ros2' and s.statistics.message_count == 7 * n + 1
         xs = [d.point.x for _, _, _, d in mr.iter_decoded_messages(topics=['/position'])]
     assert np.max(np.abs(np.array(xs) - tr.q[:, 0])) <= 1e-9
+
+
+def test_realtime_run_is_recorded_whole(tmp_path):
+    """Realtime mode (fixed-rate plant, 200 Hz, 3 s): every sample of every topic once,
+    at its stamp; positions carry the stamps the plant gave them."""
+    out = tmp_path / 'rt'
+    r = subprocess.run([str(BIN / 'esdi'), 'run', str(ROOT / 'config' / 'fig4_disk_a1.yaml'), '--duration', '3',
+                        '--mode', 'realtime', '--bag', str(out), '--no-progress', '--json'],
+                       capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    import json
+    rep = json.loads(r.stdout)['bag_check']
+    assert rep['mode'] == 'realtime' and rep['checks']['messages'], rep['messages']
+    assert {rel: m['count'] for rel, m in rep['messages'].items()} == {
+        rel: 600 + (rel == '/clock') for rel in bag.GRAPH_TOPICS}
+    assert pathlib.Path(rep['plot']).is_file()
