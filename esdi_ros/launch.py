@@ -32,8 +32,9 @@ End: when the plant exits with 0 the run is complete; nodes with ``ends_itself=T
 get ``finish_timeout`` s to exit on their own, then every node still running gets
 SIGINT, after ``grace`` s SIGTERM, after 2 s more SIGKILL.  If any node exits before
 the plant has finished, or the plant fails, or the launcher gets Ctrl-C / SIGTERM, the
-same stop sequence runs at once.  Fast DDS shared-memory files (``/dev/shm/fastrtps_*``)
-that a SIGKILLed node had open are removed unless another process still uses them.
+same stop sequence runs at once.  The Fast DDS shared-memory files (``/dev/shm/fastrtps_*``)
+that a SIGKILLed node owned are removed unless another process still uses them (see
+:func:`owned_shm`).
 The result names the first node that failed, its error line and its log.
 """
 from __future__ import annotations
@@ -179,43 +180,80 @@ def discovery_range(value=None, env=None) -> str:
 
 
 # --- shared-memory files of killed processes -----------------------------------------------
+#
+# Fast DDS's shared-memory transport keeps, per participant, a segment
+# /dev/shm/fastrtps_<id> and, per listening port, /dev/shm/fastrtps_port<N>, each with a
+# lock file <name>_el that the owner holds open.  SIGINT/SIGTERM clean them up; SIGKILL
+# leaves them.  The launcher removes only what the killed process owned (it held the
+# _el open): its own segment, and port files of the run's domain (ports 7400 + 250 d ..
+# 7400 + 250 d + 249, used by no one else), and only when no live process maps or opens
+# them.  Port files outside the domain's range (shared with other domains) are left.
 
 def shm_files(pid: int) -> set:
-    """/dev/shm/fastrtps_* files that process ``pid`` has mapped or open."""
+    """/dev/shm/fastrtps_* lock files (``_el``) that process ``pid`` holds open: the
+    segment and ports it owns."""
     out = set()
     try:
-        with open(f'/proc/{pid}/maps', encoding='utf-8', errors='replace') as fh:
-            for line in fh:
-                parts = line.split(None, 5)
-                if len(parts) == 6 and parts[5].startswith('/dev/shm/') and 'fastrtps' in parts[5]:
-                    out.add(parts[5].strip().removesuffix(' (deleted)'))
         for fd in os.listdir(f'/proc/{pid}/fd'):
             try:
                 target = os.readlink(f'/proc/{pid}/fd/{fd}')
             except OSError:
                 continue
-            if target.startswith('/dev/shm/') and 'fastrtps' in target:
+            if target.startswith('/dev/shm/fastrtps_') and target.endswith('_el'):
                 out.add(target)
     except OSError:
         pass
     return out
 
 
-def _in_use(files: set) -> set:
+def _users(files: set) -> set:
+    """Those of ``files`` that some live process maps or has open."""
     used = set()
     for entry in os.listdir('/proc'):
-        if entry.isdigit():
-            used |= shm_files(int(entry)) & files
+        if not entry.isdigit():
+            continue
+        try:
+            with open(f'/proc/{entry}/maps', encoding='utf-8', errors='replace') as fh:
+                for line in fh:
+                    path = line.rstrip('\n').split(None, 5)[5:]
+                    if path and path[0] in files:
+                        used.add(path[0])
+            for fd in os.listdir(f'/proc/{entry}/fd'):
+                try:
+                    target = os.readlink(f'/proc/{entry}/fd/{fd}')
+                except OSError:
+                    continue
+                if target in files:
+                    used.add(target)
+        except OSError:
+            continue
     return used
 
 
+def owned_shm(locks: set, domain_id: int) -> set:
+    """The files behind the ``_el`` locks a process held: its segment, and its ports of
+    ``domain_id`` (module comment)."""
+    lo = 7400 + 250 * domain_id
+    out = set()
+    for lock in locks:
+        base = lock[:-3]
+        name = os.path.basename(base)[len('fastrtps_'):]
+        if name.startswith('port'):
+            try:
+                port = int(name[4:])
+            except ValueError:
+                continue
+            if not lo <= port < lo + 250:
+                continue
+        out |= {base, lock}
+    return out
+
+
 def remove_stale_shm(files: set) -> list:
-    """Remove ``files`` (and their ``_el`` lock companions) that no live process uses."""
-    cand = set(files) | {f + '_el' for f in files if not f.endswith('_el')} | \
-        {f[:-3] for f in files if f.endswith('_el')}
-    cand = {f for f in cand if f.startswith('/dev/shm/') and os.path.exists(f)}
+    """Remove those of ``files`` that exist and that no live process uses."""
+    cand = {f for f in files if f.startswith('/dev/shm/fastrtps_') and os.path.exists(f)}
     removed = []
-    for f in sorted(cand - _in_use(cand)):
+    for f in sorted(cand - _users(cand)):
         try:
             os.unlink(f)
             removed.append(f)
@@ -325,7 +363,7 @@ class Graph:
             cmd = spec.command(files[spec.name])
             commands[spec.name] = cmd
             is_plant = spec.name == self.plant
-            fh = open(log, 'w', encoding='utf-8')
+            fh = open(log, 'w', encoding='utf-8', buffering=1)       # line-buffered: tail -f works
             try:
                 self.procs[spec.name] = subprocess.Popen(
                     cmd, env=env, stdin=subprocess.DEVNULL, start_new_session=True,
@@ -476,7 +514,7 @@ class Graph:
         files = set()
         for n, p in self.procs.items():
             if p.returncode is not None and p.returncode < 0 and p.returncode not in (-signal.SIGINT, -signal.SIGTERM):
-                files |= self.shm.get(n, set())
+                files |= owned_shm(self.shm.get(n, set()), self.domain_id)
         return remove_stale_shm(files) if files else []
 
     # -- all in one ---------------------------------------------------------------------------------------

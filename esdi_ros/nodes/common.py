@@ -63,7 +63,7 @@ __all__ = ['FRAME_ID', 'READY_TOPIC', 'DATA_DEPTH', 'data_qos', 'ready_qos', 'st
 READY_TOPIC = 'graph_ready'
 #: keep-last depth of every data topic; lockstep has one sample per topic in flight,
 #: realtime tolerates a lag of this many samples before the queues drop any
-DATA_DEPTH = 100
+DATA_DEPTH = 10000
 #: topics that are no part of the graph's data flow (ignored by the handshake)
 _INFRASTRUCTURE = ('/rosout', '/parameter_events')
 #: how often a node looks at its matched counts (s, steady clock)

@@ -1,0 +1,124 @@
+"""The source-seeking node graph, run by esdi_ros.launch with a listener (graph_probe.py)
+that the plant waits for: complete, deterministic, equal to esdi simulate, and the
+Fig. 4 outcomes (paper Section 4.3) over horizons that already decide them."""
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from esdi_ros import launch
+from esdi_ros.core import scenario, simulate
+from esdi_ros.core.bag import step_stamp_ns
+
+pytestmark = pytest.mark.ros
+
+PROBE = Path(__file__).with_name('graph_probe.py')
+#: the orbit centre of Fig. 4 (centre), a = 1/2, after the full 200 s
+#: (esdi simulate config/fig4_disk_a05.yaml: (-1.9296, 1.9296), 2.729 m from the source)
+TRAP_A05 = np.array([-1.9296, 1.9296])
+
+
+def run_probed(sc, tmp_path, tag='run'):
+    """Run the graph of ``sc`` with the probe; (RunResult, {topic: array})."""
+    out = tmp_path / f'{tag}.npz'
+    probe = launch.NodeSpec('probe', argv=(sys.executable, str(PROBE)),
+                            params={'steps': sc.steps, 'out': str(out)}, ends_itself=True)
+    res = launch.run_graph(sc, [probe], run_dir=tmp_path / tag, progress=False)
+    assert res.ok, f'{res.message}\n{res.log_tail}'
+    assert res.exit_codes == {n: 0 for n in res.exit_codes}
+    return res, dict(np.load(out))
+
+
+def assert_complete(d, sc):
+    """One message per sample on every topic, stamped t_k = k h in order: nothing lost,
+    duplicated or reordered."""
+    stamps = np.array([step_stamp_ns(k, sc.h) for k in range(sc.steps)])
+    for topic in ('position', 'velocity', 'force'):
+        assert np.array_equal(d[f'{topic}_stamp'], stamps), topic
+    for topic in ('signal', 'eta', 'signal_hp', 'position', 'velocity', 'force'):
+        assert len(d[topic]) == sc.steps, topic
+
+
+def assert_equals_simulate(res, d, sc):
+    """The graph runs the core's functions in the offline simulator's order on the same
+    float64 inputs: bit for bit what run_digital(per_node=True) computes, and within
+    1e-9 m (the issue's bound) of esdi simulate's fast loop, which evaluates the same
+    formulas vectorized and agrees with per_node to ~1e-13 (test_simulate.py)."""
+    ref = simulate.run_digital(sc, per_node=True)
+    for topic, key in (('position', 'q'), ('velocity', 'v'), ('force', 'f'), ('signal', 'y'), ('eta', 'eta'),
+                       ('signal_hp', 'y_hp')):
+        assert np.array_equal(d[topic], ref.data[key]), topic
+    assert res.summary['final_position'] == [float(x) for x in ref.final['q']]
+    fast = simulate.run_digital(sc)
+    assert np.max(np.abs(d['position'] - fast.q)) <= 1e-9
+
+
+def last_period(q, sc):
+    """(centre, rms radius) of the positions over the last dither period 2 pi epsilon."""
+    n = int(round(sc.dither_period() / sc.h))
+    w = q[-n:]
+    c = w.mean(axis=0)
+    return c, float(np.sqrt(np.mean(np.sum((w - c) ** 2, axis=1))))
+
+
+def test_fig4_a1_reaches_the_source(config_dir, tmp_path):
+    """a = 1: psi_bar_1 has one critical point; the mass circles the origin.  Horizon 40 s:
+    with esdi simulate the centre of the last dither period is 0.010 m from the origin at
+    40 s and stays within 0.025 m of it from 38 s to 200 s (radius 0.996 m); 0.05 m decides."""
+    sc = scenario.load(config_dir / 'fig4_disk_a1.yaml', ['plant.duration=40.0'])
+    res, d = run_probed(sc, tmp_path)
+    assert_complete(d, sc)
+    assert_equals_simulate(res, d, sc)
+    centre, radius = last_period(d['position'], sc)
+    assert np.linalg.norm(centre) < 0.05
+    assert abs(radius - 1.0) < 0.05           # the orbit is the dither circle of radius a = 1
+
+
+def test_fig4_a05_is_trapped(config_dir, tmp_path):
+    """a = 1/2: the mass is caught at a local maximum of psi_bar_1/2.  Horizon 30 s: with
+    esdi simulate the centre of the last dither period stays within 0.017 m of its 200-s
+    value (-1.9296, 1.9296) from 30 s on (within 0.067 m from 25 s), 2.7 m from the source."""
+    sc = scenario.load(config_dir / 'fig4_disk_a05.yaml', ['plant.duration=30.0'])
+    res, d = run_probed(sc, tmp_path)
+    assert_complete(d, sc)
+    assert_equals_simulate(res, d, sc)
+    centre, radius = last_period(d['position'], sc)
+    assert np.linalg.norm(centre - TRAP_A05) < 0.05
+    assert np.linalg.norm(centre) > 2.5
+    assert abs(radius - 0.5) < 0.05
+
+
+def test_lockstep_is_deterministic_with_noise(config_dir, tmp_path):
+    """Two lockstep runs with measurement noise (same seed) give identical messages on every
+    topic, equal to esdi simulate's with that seed."""
+    sc = scenario.load(config_dir / 'fig4_disk_a1.yaml',
+                       ['plant.duration=4.0', 'sensor.noise_std=0.05', 'sensor.noise_seed=11'])
+    res1, a = run_probed(sc, tmp_path, 'first')
+    res2, b = run_probed(sc, tmp_path, 'second')
+    assert a.keys() == b.keys()
+    for k in a:
+        assert np.array_equal(a[k], b[k]), k
+    assert_complete(a, sc)
+    assert_equals_simulate(res1, a, sc)
+    assert not np.array_equal(a['signal'], simulate.run_digital(sc.with_values('sensor', noise_std=0.0),
+                                                                 per_node=True).y)   # the noise is on
+
+
+def test_realtime_run_is_complete_and_reports_its_timing(config_dir, tmp_path):
+    """realtime at 200 Hz for 2 s: every sample reaches every topic once, in order (reliable
+    QoS), and the plant reports rate, late steps, jitter and force age (their values are
+    machine-dependent: bench/graph.py measures them)."""
+    sc = scenario.load(config_dir / 'fig4_disk_a1.yaml', ['plant.duration=2.0', 'plant.mode=realtime'])
+    res, d = run_probed(sc, tmp_path)
+    assert_complete(d, sc)
+    s = res.summary
+    assert s['mode'] == 'realtime' and s['steps'] == sc.steps
+    assert s['target_rate_hz'] == pytest.approx(200.0)
+    assert 0 <= s['late_steps'] <= sc.steps and s['late_fraction'] == s['late_steps'] / sc.steps
+    assert s['forces_received'] <= sc.steps and s['forces_out_of_order'] == 0
+    assert 0 <= s['stale_steps'] <= sc.steps and s['force_age_max_samples'] >= 0
+    assert np.array_equal(d['position'][0], [-9.0, 7.0])
+    if s['stale_steps'] == 0:
+        # every step applied the force of the previous sample: exactly the lockstep loop
+        assert np.array_equal(d['position'], simulate.run_digital(sc, per_node=True).q)

@@ -1,0 +1,180 @@
+"""esdi_ros.launch and ``esdi run``: DDS environment, generated files, validation before
+any process starts, and the stop sequence when a node dies, stalls or on Ctrl-C (no
+process left behind, checked by PID)."""
+import json
+import os
+import random
+import signal
+import subprocess
+import sys
+import time
+
+import pytest
+import yaml
+
+from esdi_ros import launch
+from esdi_ros.core import scenario
+from esdi_ros.core.errors import EsdiError, ParameterError
+
+ESDI = [sys.executable, '-m', 'esdi_ros.cli']
+
+
+# --- without ROS processes ------------------------------------------------------------------
+
+def test_domain_id_choice():
+    assert launch.choose_domain_id(7, env={'ROS_DOMAIN_ID': '9'}) == 7
+    assert launch.choose_domain_id(None, env={'ROS_DOMAIN_ID': '9'}) == 9
+    d = launch.choose_domain_id(None, env={}, rng=random.Random(3))
+    assert 1 <= d <= 200 and launch._ports_free(d)
+    with pytest.raises(ParameterError, match=r'--domain-id = 300: expected an integer in 0\.\.232'):
+        launch.choose_domain_id(300, env={})
+    with pytest.raises(ParameterError, match=r"ROS_DOMAIN_ID = 'x': expected an integer"):
+        launch.choose_domain_id(None, env={'ROS_DOMAIN_ID': 'x'})
+    assert launch.discovery_range(None, env={}) == 'LOCALHOST'
+    assert launch.discovery_range(None, env={'ROS_AUTOMATIC_DISCOVERY_RANGE': 'SUBNET'}) == 'SUBNET'
+    with pytest.raises(ParameterError, match='expected one of'):
+        launch.discovery_range('LAN', env={})
+
+
+def test_a_used_domain_is_not_free():
+    import socket
+    for _ in range(20):
+        d = random.randint(1, 200)
+        s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        try:
+            s.bind(('0.0.0.0', 7400 + 250 * d + 10))       # what participant 0 of domain d binds
+        except OSError:
+            s.close()
+            continue
+        try:
+            assert not launch._ports_free(d)
+        finally:
+            s.close()
+        return
+    pytest.skip('no bindable test port found')
+
+
+def test_generated_files_and_commands(config_dir, tmp_path):
+    sc = scenario.load(config_dir / 'fig4_disk_a1.yaml')
+    extra = launch.NodeSpec('listener', argv=('/bin/true',), params={'depth': 3}, ros_args=('--log-level', 'warn'))
+    quiet = launch.NodeSpec('observer', module='some.module', wait=False)
+    g = launch.Graph(sc, [extra, quiet], run_dir=tmp_path, domain_id=42)
+    files = g.write_files()
+    doc = yaml.safe_load((tmp_path / 'params.yaml').read_text())
+    # the plant waits for the graph's other nodes and for the extra node that asked for it
+    assert doc['plant']['ros__parameters']['wait_for'] == ['sensor', 'highpass', 'controller', 'listener']
+    assert 'use_sim_time' not in doc['plant']['ros__parameters']
+    assert all(doc[n]['ros__parameters']['use_sim_time'] is True for n in ('sensor', 'highpass', 'controller'))
+    assert yaml.safe_load((tmp_path / 'listener.params.yaml').read_text()) == \
+        {'listener': {'ros__parameters': {'use_sim_time': True, 'depth': 3}}}
+    assert scenario.load(tmp_path / 'params.yaml').values['plant']['wait_for'] == \
+        ('sensor', 'highpass', 'controller', 'listener')          # the file is a valid scenario
+    specs = {s.name: s for s in g.specs}
+    assert [s.name for s in g.specs] == ['sensor', 'highpass', 'controller', 'listener', 'observer', 'plant']
+    assert specs['plant'].command(files['plant']) == [
+        sys.executable, '-m', 'esdi_ros.nodes.plant', '--ros-args', '-r', '__node:=plant',
+        '--params-file', str(tmp_path / 'params.yaml')]
+    assert specs['listener'].command(files['listener']) == [
+        '/bin/true', '--ros-args', '-r', '__node:=listener', '--params-file', str(tmp_path / 'params.yaml'),
+        '--params-file', str(tmp_path / 'listener.params.yaml'), '--log-level', 'warn']
+    assert specs['observer'].command(files['observer'])[:3] == [sys.executable, '-m', 'some.module']
+    env = g.env()
+    assert env['ROS_DOMAIN_ID'] == '42' and env['ROS_AUTOMATIC_DISCOVERY_RANGE'] in launch.DISCOVERY_RANGES
+    with pytest.raises(ParameterError, match="node name 'sensor' given twice"):
+        launch.Graph(sc, [launch.NodeSpec('sensor')], run_dir=tmp_path, domain_id=1)
+
+
+def test_bad_scenario_fails_before_any_process(config_dir, tmp_path):
+    run_dir = tmp_path / 'never'
+    p = subprocess.run(ESDI + ['run', str(config_dir / 'fig4_disk_a1.yaml'), '--set', 'controller.radius=1.0',
+                               '--run-dir', str(run_dir)], capture_output=True, text=True, timeout=60)
+    assert p.returncode == 2
+    lines = p.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith('esdi run: error: ') and 'controller.radius' in lines[0]
+    assert 'unknown parameter' in lines[0]
+    assert not run_dir.exists()
+
+
+def test_failure_report_names_the_node(tmp_path):
+    log = tmp_path / 'x.log'
+    log.write_text('[INFO] starting\nsensor: error: noise_std = -1.0: expected a floating-point number >= 0\n')
+    res = launch.RunResult(1, tmp_path, 5, 'sensor', "node 'sensor' exited with code 2", logs={'sensor': log},
+                           log_tail=log.read_text())
+    with pytest.raises(EsdiError, match=r"node 'sensor' exited with code 2\n--- last lines of .*x\.log:\n"):
+        res.check()
+    assert launch._error_line(log) == 'sensor: error: noise_std = -1.0: expected a floating-point number >= 0'
+
+
+# --- with the graph ----------------------------------------------------------------------------
+
+def _alive(pid: int) -> bool:
+    """True if ``pid`` is a live (non-zombie) process running one of our nodes."""
+    try:
+        with open(f'/proc/{pid}/cmdline', 'rb') as fh:
+            cmd = fh.read()
+        with open(f'/proc/{pid}/stat') as fh:
+            state = fh.read().rsplit(')', 1)[1].split()[0]
+    except OSError:
+        return False
+    return b'esdi_ros' in cmd and state != 'Z'
+
+
+def _start_run(config, run_dir, *args):
+    p = subprocess.Popen(ESDI + ['run', str(config), '--run-dir', str(run_dir), '--no-progress', *args],
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    deadline = time.monotonic() + 90
+    log = run_dir / 'plant.log'
+    while time.monotonic() < deadline:      # wait until the plant is stepping
+        assert p.poll() is None, p.communicate()
+        if log.exists() and ': step ' in log.read_text(errors='replace'):
+            break
+        time.sleep(0.2)
+    else:
+        p.kill()
+        pytest.fail(f'the graph did not start: {p.communicate()}')
+    pids = json.loads((run_dir / 'run.json').read_text())['pids']
+    return p, pids
+
+
+def _finish(p, pids, timeout=60):
+    out, err = p.communicate(timeout=timeout)
+    assert not [n for n, pid in pids.items() if _alive(pid)], f'left behind: {pids}'
+    return out, err
+
+
+@pytest.mark.ros
+def test_killed_node_stops_the_run_and_is_named(config_dir, tmp_path):
+    p, pids = _start_run(config_dir / 'fig4_disk_a1.yaml', tmp_path)
+    os.kill(pids['sensor'], signal.SIGKILL)
+    out, err = _finish(p, pids)
+    assert p.returncode == 1, err
+    assert "esdi run: error: node 'sensor' was killed by SIGKILL" in err
+    assert 'Traceback' not in err
+    info = json.loads((tmp_path / 'run.json').read_text())
+    assert info['failed'] == 'sensor' and info['exit_codes']['sensor'] == -9
+    assert all(info['exit_codes'][n] == 0 for n in ('plant', 'highpass', 'controller'))   # stopped cleanly
+    # the killed node's Fast DDS shared-memory files are gone
+    assert info['removed_shm'] and not [f for f in info['removed_shm'] if os.path.exists(f)]
+
+
+@pytest.mark.ros
+def test_stalled_node_times_out_naming_what_the_plant_waits_for(config_dir, tmp_path):
+    p, pids = _start_run(config_dir / 'fig4_disk_a1.yaml', tmp_path, '--set', 'plant.step_timeout=1.0')
+    os.kill(pids['controller'], signal.SIGSTOP)          # alive, but answers no more
+    out, err = _finish(p, pids)
+    assert p.returncode == 1, err
+    line = [x for x in err.splitlines() if x.startswith('esdi run: error: ')][0]
+    assert "node 'plant' exited with code 1" in line
+    assert "within 1 s; waiting for node 'controller' on topic 'force'" in line
+    assert "which waits for node 'highpass' on 'signal_hp', which waits for node 'sensor' on 'signal'" in line
+
+
+@pytest.mark.ros
+def test_ctrl_c_stops_every_node(config_dir, tmp_path):
+    p, pids = _start_run(config_dir / 'fig4_disk_a1.yaml', tmp_path)
+    p.send_signal(signal.SIGINT)
+    out, err = _finish(p, pids)
+    assert p.returncode == 130, err
+    assert 'interrupted; all nodes stopped' in err and 'Traceback' not in err
+    codes = json.loads((tmp_path / 'run.json').read_text())['exit_codes']
+    assert codes == {n: 0 for n in pids}                   # every node stopped on SIGINT, no kill needed
