@@ -167,7 +167,8 @@ def test_sigkill_keeps_the_flushed_chunks(tmp_path):
     counts = assert_whole_prefix(r)
     # ~1.5 s of publishing before the kill, flushed every 0.2 s: at least a few hundred steps
     assert min(counts.values()) > 100
-    bag.repair(path)
+    fix = subprocess.run([str(BIN / 'esdi'), 'bag', 'repair', str(path)], capture_output=True, text=True, timeout=60)
+    assert fix.returncode == 0 and 'in place' in fix.stdout and 'wrote metadata.yaml' in fix.stdout, fix.stderr
     with AnyReader([path]) as ar:
         assert {c.topic: c.msgcount for c in ar.connections} == counts
 

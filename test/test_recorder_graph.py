@@ -132,3 +132,26 @@ def test_realtime_run_is_recorded_whole(tmp_path):
     assert {rel: m['count'] for rel, m in rep['messages'].items()} == {
         rel: 600 + (rel == '/clock') for rel in bag.GRAPH_TOPICS}
     assert pathlib.Path(rep['plot']).is_file()
+
+
+def test_sigterm_of_esdi_run_finishes_the_bag(tmp_path):
+    """SIGTERM to `esdi run --bag` mid-run: the launcher stops the nodes (SIGINT), the
+    recorder records what it received and finishes the bag: complete, metadata.yaml,
+    every topic a gap-free prefix of the run."""
+    import signal
+    import time
+    out = tmp_path / 'stopped'
+    p = subprocess.Popen([str(BIN / 'esdi'), 'run', str(ROOT / 'config' / 'fig4_disk_a1.yaml'), '--duration', '200',
+                          '--bag', str(out), '--no-progress'], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    deadline = time.monotonic() + 60
+    mcap = out / bag.mcap_name(out)
+    while time.monotonic() < deadline and not (mcap.exists() and mcap.stat().st_size > 300_000):
+        time.sleep(0.2)                                   # the run is under way: chunks on disk
+    p.send_signal(signal.SIGTERM)
+    _, err = p.communicate(timeout=60)
+    assert p.returncode == 130 and 'interrupted; all nodes stopped' in err, err
+    r = bag.BagReader(out)
+    assert r.complete and r.metadata is not None and not r.notes
+    rep = checks.check_run(bag.read_run(out), expect='any')
+    assert rep['checks']['messages'], rep['messages']
+    assert 1000 < rep['samples'] < 40000
