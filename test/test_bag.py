@@ -59,6 +59,7 @@ def test_cdr_is_byte_identical_to_mcap_ros2_and_rosbags():
         assert ts.serialize_cdr(msg, type_name) == data, type_name
 
 
+@pytest.mark.ros
 def test_cdr_matches_rclpy_except_padding():
     """rclpy (Fast CDR) leaves the alignment padding after frame_id uninitialized, so its
     bytes equal ours everywhere else and decode to the same values."""

@@ -79,6 +79,11 @@ def test_check_verdicts_on_the_ros_bags(recorded):
 
 def test_ros_bag_equals_the_offline_bag(recorded):
     _, ros, offline, _, _ = recorded
+    a, b = bag.BagReader(offline), bag.BagReader(ros)
+    # the same topics, types, type hashes and offered QoS (as discovery reports the graph's)
+    assert {t: (i.type, i.type_hash, i.offered_qos, i.message_count) for t, i in a.topics.items()} == \
+        {t: (i.type, i.type_hash, i.offered_qos, i.message_count) for t, i in b.topics.items()}
+    assert a.schema_text('/position') == b.schema_text('/position')
     res = checks.compare_runs(bag.read_run(offline), bag.read_run(ros), tolerance=1e-9)
     assert res['passed'], res
     for rel, t in res['topics'].items():

@@ -283,6 +283,17 @@ class _Sink:
             self.fd = None
 
 
+def _library() -> str:
+    from importlib.metadata import PackageNotFoundError, version
+    out = []
+    for dist, name in (('esdi_ros', LIBRARY), ('mcap', 'mcap-python')):
+        try:
+            out.append(f'{name} {version(dist)}')
+        except PackageNotFoundError:
+            out.append(name)
+    return '; '.join(out)
+
+
 def _describe(err: OSError) -> str:
     if err.errno in (errno.ENOSPC, errno.EDQUOT, errno.EFBIG):
         return f'{err.strerror} (no space left for the bag)'
@@ -337,7 +348,7 @@ class BagWriter:
         self._end = None
         self.closed = False
         self.failed: BagWriteError | None = None
-        self._guard(self._writer.start, 'ros2', f'{LIBRARY}; mcap-python')
+        self._guard(self._writer.start, 'ros2', _library())
         for name, (media_type, data) in (attachments or {}).items():
             self._guard(self._writer.add_attachment, time.time_ns(), 0, name, media_type, bytes(data))
             if name == SCENARIO_ATTACHMENT:
