@@ -41,6 +41,7 @@ the recorder with a one-line error; what was written stays readable.  Exit codes
 """
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import functools
 import importlib
@@ -102,9 +103,7 @@ class Recorder(Node):
 
     def __init__(self, argv=None, **kw):
         super().__init__(NODE, **kw)
-        p = common.declare_parameters(self, NODE, argv)
-        if not p['bag']:
-            raise ParameterError("bag = '': expected the directory of the bag to write")
+        p = parameters(self, NODE, argv, 'the directory of the bag to write')
         self.h = 1.0 / p['sample_rate']
         self.mode = p['mode']
         attachments = {}
@@ -250,46 +249,60 @@ def drain(executor, node):
             break
 
 
-def install_stop_handlers(stop: threading.Event):
-    """SIGINT and SIGTERM set ``stop`` (instead of rclpy's handlers, which would shut the
-    context down before the queued messages are recorded)."""
+def parameters(node, key: str, argv, bag_is: str) -> dict:
+    """The node's validated parameters (common.declare_parameters); ``bag`` is required."""
+    p = common.declare_parameters(node, key, argv)
+    if not p['bag']:
+        raise ParameterError(f"bag = '': expected {bag_is}")
+    return p
+
+
+@contextlib.contextmanager
+def stoppable(argv):
+    """rclpy.init without rclpy's signal handlers (which would shut the context down
+    before the queued messages are recorded or the publishers acknowledged): SIGINT and
+    SIGTERM set the yielded Event instead.  rclpy is shut down at the end."""
+    rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
+    stop = threading.Event()
+
     def handler(signum, frame):
         stop.set()
     signal.signal(signal.SIGINT, handler)
     signal.signal(signal.SIGTERM, handler)
+    try:
+        yield stop
+    finally:
+        rclpy.try_shutdown()
 
 
 def main(args=None) -> int:
     argv = sys.argv if args is None else args
-    rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
-    stop = threading.Event()
-    install_stop_handlers(stop)
     node = None
     code = 0
-    try:
-        node = Recorder(argv)
-        executor = common.make_executor()
-        executor.add_node(node)
-        spin_until(executor, node, stop)
-        if node.failed is None:
-            drain(executor, node)
-    except EsdiError as err:
-        print(f'{NODE}: error: {err}', file=sys.stderr)
-        code = 2
-    finally:
-        if node is not None:
-            meta = node.finish()
-            if node.failed is not None:
-                print(f'{NODE}: error: {node.failed}', file=sys.stderr)
-                code = 1
-            elif meta is not None:
-                counts = ', '.join(f'{t} {node.count.get(t, 0)}' for t in node.topics)
-                resync = (f'; count restarted at the latest /clock: ' + ', '.join(
-                    f'{t} {n}x' for t, n in sorted(node.resyncs.items()))) if node.resyncs else ''
-                print(f'{NODE}: wrote {meta["message_count"]} messages to {node.writer.path} ({counts}){resync}',
-                      file=sys.stderr)
-            node.destroy_node()
-        rclpy.try_shutdown()
+    with stoppable(argv) as stop:
+        try:
+            node = Recorder(argv)
+            executor = common.make_executor()
+            executor.add_node(node)
+            spin_until(executor, node, stop)
+            if node.failed is None:
+                drain(executor, node)
+        except EsdiError as err:
+            print(f'{NODE}: error: {err}', file=sys.stderr)
+            code = 2
+        finally:
+            if node is not None:
+                meta = node.finish()
+                if node.failed is not None:
+                    print(f'{NODE}: error: {node.failed}', file=sys.stderr)
+                    code = 1
+                elif meta is not None:
+                    counts = ', '.join(f'{t} {node.count.get(t, 0)}' for t in node.topics)
+                    resync = ('; count restarted at the latest /clock: ' + ', '.join(
+                        f'{t} {n}x' for t, n in sorted(node.resyncs.items()))) if node.resyncs else ''
+                    print(f'{NODE}: wrote {meta["message_count"]} messages to {node.writer.path} ({counts})'
+                          f'{resync}', file=sys.stderr)
+                node.destroy_node()
     return code
 
 

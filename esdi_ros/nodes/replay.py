@@ -26,15 +26,12 @@ import threading
 import time
 from dataclasses import dataclass
 
-import rclpy
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
-from rclpy.signals import SignalHandlerOptions
 
 from ..core import bag, cdr
 from ..core.errors import EsdiError, ParameterError
-from . import common
-from .recorder import install_stop_handlers, message_class
+from .recorder import message_class, parameters, stoppable
 
 NODE = 'replay'
 #: sleep until this close to a message's time, then wait actively (time.sleep overshoots
@@ -71,9 +68,7 @@ class Replay(Node):
 
     def __init__(self, argv=None, **kw):
         super().__init__(NODE, **kw)
-        p = common.declare_parameters(self, NODE, argv)
-        if not p['bag']:
-            raise ParameterError("bag = '': expected the bag to play")
+        p = parameters(self, NODE, argv, 'the bag to play')
         self.p = p
         self.reader = bag.BagReader(p['bag'])
         for note in self.reader.notes:
@@ -173,27 +168,24 @@ class Replay(Node):
 def run(parameter_overrides=None, args=None) -> int:
     """Start rclpy, play, stop; SIGINT / SIGTERM stop the playback cleanly."""
     argv = sys.argv if args is None else args
-    rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
-    stop = threading.Event()
-    install_stop_handlers(stop)
     node = None
     code = 0
-    try:
-        node = Replay(argv, parameter_overrides=parameter_overrides or [])
-        node.wait_for_subscribers(stop)
-        rep = node.play(stop)
-        unacked = node.wait_acked()
-        print(f'{NODE}: {rep}', file=sys.stderr)
-        if unacked:
-            print(f'{NODE}: warning: not every subscriber acknowledged the last messages of '
-                  f'{", ".join(unacked)}', file=sys.stderr)
-    except EsdiError as err:
-        print(f'{NODE}: error: {err}', file=sys.stderr)
-        code = 2
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
+    with stoppable(argv) as stop:
+        try:
+            node = Replay(argv, parameter_overrides=parameter_overrides or [])
+            node.wait_for_subscribers(stop)
+            rep = node.play(stop)
+            unacked = node.wait_acked()
+            print(f'{NODE}: {rep}', file=sys.stderr)
+            if unacked:
+                print(f'{NODE}: warning: not every subscriber acknowledged the last messages of '
+                      f'{", ".join(unacked)}', file=sys.stderr)
+        except EsdiError as err:
+            print(f'{NODE}: error: {err}', file=sys.stderr)
+            code = 2
+        finally:
+            if node is not None:
+                node.destroy_node()
     return code
 
 
