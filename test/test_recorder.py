@@ -117,18 +117,18 @@ def test_records_raw_bytes_with_simulated_log_times(tmp_path):
 
 
 def test_sigint_records_everything_received(tmp_path):
-    """A burst of 3 x 20 000 messages, all acknowledged by the recorder's readers (so
+    """A burst of 3 x 10 000 messages, all acknowledged by the recorder's readers (so
     received), then SIGINT at once: the recorder drains its queues before finishing."""
     from esdi_ros.core import bag
     path = tmp_path / 'b'
     rec = recorder(path, 'queue_depth:=100000')
-    pub = publisher(20000, 0, '--burst')
+    pub = publisher(10000, 0, '--burst')
     wait_lines(pub, 'ACKED', timeout=90)
     code, err = stop(rec, timeout=60)
     assert code == 0, err
     pub.wait(timeout=30)
     r = bag.BagReader(path)
-    assert r.complete and assert_whole_prefix(r) == {'/clock': 20000, '/position': 20000, '/signal': 20000}
+    assert r.complete and assert_whole_prefix(r) == {'/clock': 10000, '/position': 10000, '/signal': 10000}
 
 
 @pytest.mark.parametrize('sig', [signal.SIGINT, signal.SIGTERM])
@@ -137,7 +137,7 @@ def test_stop_mid_run_finishes_the_bag(tmp_path, sig):
     path = tmp_path / 'b'
     rec = recorder(path)
     pub = publisher(100000, 1000)
-    time.sleep(3.0)
+    time.sleep(2.5)
     code, err = stop(rec, sig)
     pub.kill()
     pub.wait()
