@@ -131,7 +131,7 @@ def test_sigint_records_everything_received(tmp_path):
     assert r.complete and assert_whole_prefix(r) == {'/clock': 10000, '/position': 10000, '/signal': 10000}
 
 
-@pytest.mark.parametrize('sig', [signal.SIGINT, signal.SIGTERM])
+@pytest.mark.parametrize('sig', [signal.SIGINT, signal.SIGTERM], ids=['SIGINT', 'SIGTERM'])
 def test_stop_mid_run_finishes_the_bag(tmp_path, sig):
     from esdi_ros.core import bag
     path = tmp_path / 'b'
