@@ -16,9 +16,16 @@ $(STAMP): requirements.txt constraints.txt setup.py setup.cfg
 
 venv: $(STAMP)
 
+# The main demo: Fig. 4 (a = 1) through the ROS 2 node graph (lockstep, 200 s simulated),
+# recorded to a new bag under out/demo/ with its plot and check; then the offline simulator
+# on the same scenario for comparison.
+DEMO_BAG := $(OUT)/demo/fig4_disk_a1-$(shell date +%Y%m%d-%H%M%S)
+
 demo: $(STAMP)
+	@mkdir -p $(OUT)/demo
+	$(BIN)/esdi run config/fig4_disk_a1.yaml --bag $(DEMO_BAG)
+	$(BIN)/esdi check $(DEMO_BAG) --scenario config/fig4_disk_a1.yaml
 	$(BIN)/esdi simulate config/fig4_disk_a1.yaml
-	$(BIN)/esdi figures --out $(OUT)/figures
 
 test: $(STAMP)
 	$(BIN)/python -m pytest -q test
@@ -28,6 +35,8 @@ figures: $(STAMP)
 
 bench: $(STAMP)
 	$(BIN)/python bench/offline.py
+	$(BIN)/python bench/graph.py
+	$(BIN)/python bench/recorder.py
 
 clean:
 	rm -rf build install log $(OUT) .pytest_cache
