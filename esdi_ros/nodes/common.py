@@ -39,6 +39,7 @@ import math
 import os
 import signal
 import sys
+import time
 
 import rclpy
 import yaml
@@ -51,6 +52,7 @@ from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
+from ..core import cdr
 from ..core.bag import FRAME_ID, step_stamp_ns
 from ..core.errors import EsdiError, ParameterError
 from ..core.params import FIELD_OWNERS, FIELD_TYPE, MANIFOLD_OWNERS, MANIFOLD_TYPE, Spec, specs_for
@@ -68,6 +70,9 @@ DATA_DEPTH = 10000
 _INFRASTRUCTURE = ('/rosout', '/parameter_events')
 #: how often a node looks at its matched counts (s, steady clock)
 REPORT_PERIOD = 0.1
+#: a node repeats an unchanged report this often (s): a lost transient-local delivery
+#: costs at most this much delay at the start
+REPORT_REPEAT = 1.0
 
 _PTYPE = {'double': 'PARAMETER_DOUBLE', 'integer': 'PARAMETER_INTEGER', 'bool': 'PARAMETER_BOOL',
           'string': 'PARAMETER_STRING', 'double_array': 'PARAMETER_DOUBLE_ARRAY',
@@ -97,6 +102,34 @@ def stamp_msg(t_ns: int):
 def stamp_ns(stamp) -> int:
     """ns of a builtin_interfaces/Time."""
     return stamp.sec * 1_000_000_000 + stamp.nanosec
+
+
+def stamped(t_ns: int, x: float, y: float, z: float = 0.0) -> bytes:
+    """The serialized PointStamped / Vector3Stamped (frame ``world``) of (t_ns, x, y, z):
+    the nodes publish CDR bytes made by :mod:`esdi_ros.core.cdr` (the bytes rclpy would
+    send, and those of the offline bags) -- about 3x cheaper per message than rclpy's
+    message objects, which matters in the lockstep chain (bench/graph.py)."""
+    return cdr.encode_stamped(t_ns, FRAME_ID, x, y, z)
+
+
+def float64(value: float) -> bytes:
+    """The serialized std_msgs/Float64."""
+    return cdr.encode_float64(value)
+
+
+def clock(t_ns: int) -> bytes:
+    """The serialized rosgraph_msgs/Clock."""
+    return cdr.encode_clock(t_ns)
+
+
+def read_stamped(data) -> tuple:
+    """(t_ns, x, y, z) of a serialized PointStamped / Vector3Stamped."""
+    return cdr.values(cdr.POINT_STAMPED, data)
+
+
+def read_float64(data) -> float:
+    """The value of a serialized std_msgs/Float64."""
+    return cdr.values(cdr.FLOAT64, data)[0]
 
 
 def sample_index(t_ns: int, h: float) -> int:
@@ -296,6 +329,7 @@ class ReadyReporter:
         self._pub = node.create_publisher(DiagnosticStatus, READY_TOPIC, ready_qos())
         self._exclude = (self._pub.topic_name,)
         self._last = None
+        self._sent = 0
         self._timer = node.create_timer(period, self.report, clock=steady_clock())
         self.report()
 
@@ -304,9 +338,10 @@ class ReadyReporter:
         if self.ready is not None and not self.ready():
             return
         counts = endpoint_counts(self.node, self._exclude)
-        if counts == self._last:
+        now = time.monotonic()
+        if counts == self._last and now - self._sent < REPORT_REPEAT:
             return
-        self._last = counts
+        self._last, self._sent = counts, now
         msg = DiagnosticStatus(level=DiagnosticStatus.OK, name=self.node.get_fully_qualified_name(),
                                message='endpoints', hardware_id=f'pid {os.getpid()}')
         msg.values = [KeyValue(key=f'{kind} {topic}', value=f'{n} {low}')
@@ -350,7 +385,17 @@ class ReadinessMonitor:
 
     def problems(self) -> list:
         """What is still missing; [] when every endpoint is matched."""
-        out = [f"no readiness report from node '{w}'" for fqn, w in self.wanted.items() if fqn not in self.reports]
+        missing = [(fqn, w) for fqn, w in self.wanted.items() if fqn not in self.reports]
+        out = []
+        if missing:
+            present = {(ns.rstrip('/') + '/' + n) for n, ns in self.node.get_node_names_and_namespaces()}
+            reporters = {i.node_namespace.rstrip('/') + '/' + i.node_name
+                         for i in self.node.get_publishers_info_by_topic(self._sub.topic_name)}
+            for fqn, w in missing:
+                why = ('it publishes on ' + self._sub.topic_name + ', but nothing arrived' if fqn in reporters else
+                       'it is in the graph but publishes no report' if fqn in present
+                       else 'it is not in the graph: not started, or not discovered')
+                out.append(f"no readiness report from node '{w}' ({why})")
         eps = self.endpoints()
         for name, counts in eps.items():
             for (kind, topic), (_, low) in sorted(counts.items()):

@@ -18,8 +18,8 @@ from __future__ import annotations
 import sys
 from collections import deque
 
-from geometry_msgs.msg import PointStamped, Vector3, Vector3Stamped
-from std_msgs.msg import Float64, Header
+from geometry_msgs.msg import PointStamped, Vector3Stamped
+from std_msgs.msg import Float64
 
 from ..core.scenario import force_law_of
 from . import common
@@ -38,12 +38,13 @@ class Controller(common.EsdiNode):
         self.samples = 0
         self.dropped = 0
         self.pub = self.create_publisher(Vector3Stamped, 'force', common.data_qos())
-        self.pos_sub = self.create_subscription(PointStamped, 'position', self.on_position, common.data_qos())
-        self.hp_sub = self.create_subscription(Float64, 'signal_hp', self.on_signal_hp, common.data_qos())
+        self.pos_sub = self.create_subscription(PointStamped, 'position', self.on_position, common.data_qos(),
+                                                raw=True)
+        self.hp_sub = self.create_subscription(Float64, 'signal_hp', self.on_signal_hp, common.data_qos(), raw=True)
 
     @common.guarded
-    def on_position(self, msg: PointStamped):
-        self.stamps.append(common.stamp_ns(msg.header.stamp))
+    def on_position(self, data: bytes):
+        self.stamps.append(common.read_stamped(data)[0])
         if len(self.stamps) > common.DATA_DEPTH:
             self.stamps.popleft()
             self.dropped += 1
@@ -53,8 +54,8 @@ class Controller(common.EsdiNode):
         self._pair()
 
     @common.guarded
-    def on_signal_hp(self, msg: Float64):
-        self.signals.append(msg.data)
+    def on_signal_hp(self, data: bytes):
+        self.signals.append(common.read_float64(data))
         self._pair()
 
     def _pair(self):
@@ -62,8 +63,7 @@ class Controller(common.EsdiNode):
             t_ns, y_hp = self.stamps.popleft(), self.signals.popleft()
             k = common.sample_index(t_ns, self.h)
             f = self.law.force(k * self.h, y_hp)
-            self.pub.publish(Vector3Stamped(header=Header(stamp=common.stamp_msg(t_ns), frame_id=common.FRAME_ID),
-                                            vector=Vector3(x=float(f[0]), y=float(f[1]), z=0.0)))
+            self.pub.publish(common.stamped(t_ns, float(f[0]), float(f[1])))
             self.samples += 1
 
 

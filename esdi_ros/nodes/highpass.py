@@ -27,13 +27,13 @@ class Highpass(common.EsdiNode):
         self.samples = 0
         self.eta_pub = self.create_publisher(Float64, 'eta', common.data_qos())
         self.hp_pub = self.create_publisher(Float64, 'signal_hp', common.data_qos())
-        self.sub = self.create_subscription(Float64, 'signal', self.on_signal, common.data_qos())
+        self.sub = self.create_subscription(Float64, 'signal', self.on_signal, common.data_qos(), raw=True)
 
     @common.guarded
-    def on_signal(self, msg: Float64):
-        y, eta = msg.data, self.eta
-        self.eta_pub.publish(Float64(data=eta))
-        self.hp_pub.publish(Float64(data=y - eta))
+    def on_signal(self, data: bytes):
+        y, eta = common.read_float64(data), self.eta
+        self.eta_pub.publish(common.float64(eta))
+        self.hp_pub.publish(common.float64(y - eta))
         self.eta = highpass_step(eta, y, self.decay)
         self.samples += 1
 

@@ -23,9 +23,9 @@ Start
 ``mode: realtime``
     A timer on the steady clock fires every h / real_time_factor s; each tick applies the
     latest force received (zero-order hold; zero before the first) for one step of h.
-    At the end the plant reports the achieved rate, the timer's jitter, the late ticks
-    (more than half a period behind schedule), the force age in samples (0: the force of
-    the previous sample had arrived in time) and the loop's round-trip latency.
+    At the end the plant reports the achieved rate, the timer's jitter, late and missed
+    ticks (:func:`tick_statistics`), the force age in samples (0: the force of the
+    previous sample had arrived in time) and the loop's round-trip latency.
 
 At the end it publishes /clock = t_N, waits until its messages are acknowledged, prints
 one line ``<name>: summary {json}`` on stdout (steps, final position and velocity,
@@ -39,11 +39,10 @@ import sys
 import time
 
 import numpy as np
-from geometry_msgs.msg import Point, PointStamped, Vector3, Vector3Stamped
+from geometry_msgs.msg import PointStamped, Vector3Stamped
 from rclpy.duration import Duration
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rosgraph_msgs.msg import Clock
-from std_msgs.msg import Header
 
 from ..core.errors import ParameterError
 from ..core.scenario import plant_step_of
@@ -72,7 +71,8 @@ class Plant(common.EsdiNode):
         """The stepping machinery from the plant's values ``p``; ``endpoints=False`` leaves
         the state, the publishers (``clock_pub``, ``data_pubs``) and the input subscription
         (``input_sub``) to a subclass (the siso_plant), which also overrides
-        :meth:`publish_sample`, :meth:`advance`, :meth:`input_name` and :meth:`final_report`."""
+        :meth:`publish_sample`, :meth:`apply`, :meth:`input_name` and :meth:`final_report`
+        and hands realtime inputs to :meth:`take_input`."""
         if self.get_parameter('use_sim_time').value:
             raise ParameterError('use_sim_time = True: expected false: the plant publishes /clock and '
                                  'runs on wall-clock time')
@@ -105,7 +105,7 @@ class Plant(common.EsdiNode):
             self.clock_pub = self.create_publisher(Clock, '/clock', qos)
             self.pos_pub = self.create_publisher(PointStamped, 'position', qos)
             self.vel_pub = self.create_publisher(Vector3Stamped, 'velocity', qos)
-            self.input_sub = self.create_subscription(Vector3Stamped, 'force', self.on_force, qos)
+            self.input_sub = self.create_subscription(Vector3Stamped, 'force', self.on_force, qos, raw=True)
             self.data_pubs = (self.clock_pub, self.pos_pub, self.vel_pub)
 
     # -- start ---------------------------------------------------------------------------
@@ -121,23 +121,29 @@ class Plant(common.EsdiNode):
         self.t0 = self.last_print = self.last_force_wall = time.monotonic()
         self.publish_sample()
         if self.mode == 'realtime':
+            self.t_timer = time.monotonic()
             self.tick_timer = self.create_timer(self.period, self.on_tick, clock=common.steady_clock())
 
     # -- one sample ----------------------------------------------------------------------------
     def publish_sample(self):
         ns = common.step_stamp_ns(self.k, self.h)
-        stamp = common.stamp_msg(ns)
-        header = Header(stamp=stamp, frame_id=common.FRAME_ID)
         q, v = self.q, self.v
         self.expected_ns = ns
         self.sent_at = time.monotonic()
         self.sent_wall[self.k % SENT_RING] = self.sent_at
-        self.clock_pub.publish(Clock(clock=stamp))
-        self.pos_pub.publish(PointStamped(header=header, point=Point(x=float(q[0]), y=float(q[1]), z=0.0)))
-        self.vel_pub.publish(Vector3Stamped(header=header, vector=Vector3(x=float(v[0]), y=float(v[1]), z=0.0)))
+        # position first: it starts the step's chain (sensor, controller); /clock and velocity
+        # go out while the sensor works (~10 % faster lockstep, bench/graph.py), so a node's
+        # sim-time clock may still read t_(k-1) while it handles sample k
+        self.pos_pub.publish(common.stamped(ns, float(q[0]), float(q[1])))
+        self.clock_pub.publish(common.clock(ns))
+        self.vel_pub.publish(common.stamped(ns, float(v[0]), float(v[1])))
+
+    def apply(self, f):
+        """One step of the state under the held input f (subclasses: their own state)."""
+        self.q, self.v = self.step(self.q, self.v, f)
 
     def advance(self, f):
-        self.q, self.v = self.step(self.q, self.v, f)
+        self.apply(f)
         self.k += 1
         if self.k == self.n:
             self.complete()
@@ -145,14 +151,14 @@ class Plant(common.EsdiNode):
             self.publish_sample()
 
     @common.guarded
-    def on_force(self, msg: Vector3Stamped):
+    def on_force(self, data: bytes):
+        ns, f1, f2, _ = common.read_stamped(data)
         if self.state != 'running':
             if self.state == 'waiting':
-                self.fail(f'a force stamped t = {common.stamp_ns(msg.header.stamp) * 1e-9:.9g} s arrived before '
-                          'step 0: is another publisher on the force topic?')
+                self.fail(f'a force stamped t = {ns * 1e-9:.9g} s arrived before step 0: is another publisher '
+                          'on the force topic?')
             return
-        ns = common.stamp_ns(msg.header.stamp)
-        f = np.array((msg.vector.x, msg.vector.y))
+        f = np.array((f1, f2))
         if self.mode == 'lockstep':
             if ns != self.expected_ns:
                 self.fail(f'force stamped t = {ns * 1e-9:.9g} s while waiting for the force of step {self.k} '
@@ -160,13 +166,16 @@ class Plant(common.EsdiNode):
                 return
             self.advance(f)
             return
+        self.take_input(common.sample_index(ns, self.h), f)
+
+    def take_input(self, j: int, u):
+        """realtime: keep ``u``, the input of sample ``j``, if it is newer than the one held."""
         now = time.monotonic()
         self.forces_received += 1
-        j = common.sample_index(ns, self.h)
         if j <= self.force_k or not 0 <= j < self.n:
             self.forces_out_of_order += 1
             return
-        self.force, self.force_k, self.last_force_wall = f, j, now
+        self.force, self.force_k, self.last_force_wall = u, j, now
         self.latencies.append(now - self.sent_wall[j % SENT_RING])
 
     @common.guarded
@@ -174,7 +183,9 @@ class Plant(common.EsdiNode):
         if self.state != 'running':
             return
         now = time.monotonic()
-        self.lags.append(now - (self.t0 + (self.k + 1) * self.period))
+        # when rcl scheduled this tick: one period before its next call
+        due = self.period - self.tick_timer.time_until_next_call() * 1e-9
+        self.lags.append((now - self.t_timer, due))
         self.ages.append(self.k - self.force_k)             # 0: the force of sample k is here
         self.advance(self.force)
 
@@ -236,7 +247,7 @@ class Plant(common.EsdiNode):
         wall = time.monotonic() - self.t0
         if self.tick_timer is not None:
             self.tick_timer.cancel()
-        self.clock_pub.publish(Clock(clock=common.stamp_msg(common.step_stamp_ns(self.n, self.h))))
+        self.clock_pub.publish(common.clock(common.step_stamp_ns(self.n, self.h)))
         final, final_text = self.final_report()
         s = self.summary(wall, final)
         print(f'{self.get_name()}: summary {json.dumps(s)}', flush=True)
@@ -244,8 +255,8 @@ class Plant(common.EsdiNode):
                 f"{s['real_time_factor']:.3g} x real time); {final_text}")
         if self.mode == 'realtime':
             text += (f"; realtime: {s['achieved_rate_hz']:.1f} of {s['target_rate_hz']:g} Hz, "
-                     f"{s['late_steps']} late steps ({100 * s['late_fraction']:.2f} %), jitter "
-                     f"{s['tick_jitter_ms']:.3f} ms, stale forces {s['stale_steps']}, force age max "
+                     f"{s['late_steps']} late and {s['missed_ticks']} missed ticks "
+                     f"({100 * s['late_fraction']:.2f} %), jitter {s['tick_jitter_ms']:.3f} ms, stale forces {s['stale_steps']}, force age max "
                      f"{s['force_age_max_samples']} samples, round trip {s['round_trip_ms_mean']:.2f} ms mean")
         self.get_logger().info(text)
         deadline = time.monotonic() + ACK_TIMEOUT
@@ -260,21 +271,39 @@ class Plant(common.EsdiNode):
         s = {'node': self.get_name(), 'mode': self.mode, 'steps': self.n, 'h': self.h, 't_end': self.n * self.h,
              **final, 'wall_s': wall, 'steps_per_s': self.n / wall, 'real_time_factor': self.n * self.h / wall}
         if self.mode == 'realtime':
-            lags = np.array(self.lags)
+            ticks = np.array(self.lags).reshape(-1, 2)
+            s.update(tick_statistics(ticks[:, 0], ticks[:, 1], self.period))
             ages = np.array(self.ages)
             lat = np.array(self.latencies) if self.latencies else np.zeros(1)
-            intervals = np.diff(lags) if lags.size > 1 else np.zeros(1)
-            late = int(np.sum(lags > self.period / 2))
             s.update({'target_rate_hz': 1.0 / self.period, 'achieved_rate_hz': self.n / wall,
-                      'late_steps': late, 'late_fraction': late / max(lags.size, 1),
-                      'tick_jitter_ms': float(np.std(intervals) * 1e3),
-                      'tick_lag_ms_max': float(lags.max() * 1e3) if lags.size else 0.0,
                       'stale_steps': int(np.sum(ages >= 1)),
                       'force_age_max_samples': int(ages.max()) if ages.size else 0,
                       'force_age_mean_samples': float(ages.mean()) if ages.size else 0.0,
                       'round_trip_ms_mean': float(lat.mean() * 1e3), 'round_trip_ms_max': float(lat.max() * 1e3),
                       'forces_received': self.forces_received, 'forces_out_of_order': self.forces_out_of_order})
         return s
+
+
+def tick_statistics(times, lags, period: float) -> dict:
+    """Timer statistics of the realtime ticks: ``times`` (s after the timer was created)
+    and ``lags`` (s after the slot rcl fired them for: period - time_until_next_call),
+    one per step.
+
+    rcl fires a timer in the slots m period after its creation and skips the slots it
+    missed (it keeps the phase).  ``late_steps``: ticks that lag their slot by more than
+    half a period; ``missed_ticks``: slots without a tick (the simulation fell behind
+    the wall clock by that many steps); ``late_fraction`` = (late + missed) / slots;
+    ``tick_jitter_ms``: standard deviation of the lags, ``tick_lag_ms_max`` the largest;
+    ``behind_ms``: how far the last tick ran after its due time (ticks n period)."""
+    if times.size == 0:
+        return {'late_steps': 0, 'missed_ticks': 0, 'late_fraction': 0.0, 'tick_jitter_ms': 0.0,
+                'tick_lag_ms_max': 0.0, 'behind_ms': 0.0}
+    last_slot = int(round((times[-1] - lags[-1]) / period))
+    late = int(np.sum(lags > period / 2))
+    missed = max(last_slot - times.size, 0)
+    return {'late_steps': late, 'missed_ticks': missed, 'late_fraction': (late + missed) / max(last_slot, 1),
+            'tick_jitter_ms': float(np.std(lags) * 1e3), 'tick_lag_ms_max': float(np.max(lags) * 1e3),
+            'behind_ms': float((times[-1] - times.size * period) * 1e3)}
 
 
 def main(args=None) -> int:

@@ -34,13 +34,13 @@ class Sensor(common.EsdiNode):
         self.noise = SensorNoise.from_params(p)
         self.samples = 0
         self.pub = self.create_publisher(Float64, 'signal', common.data_qos())
-        self.sub = self.create_subscription(PointStamped, 'position', self.on_position, common.data_qos())
+        self.sub = self.create_subscription(PointStamped, 'position', self.on_position, common.data_qos(), raw=True)
 
     @common.guarded
-    def on_position(self, msg: PointStamped):
-        q = np.array((msg.point.x, msg.point.y))
-        y = float(self.field.psi(q)) + self.noise.sample()
-        self.pub.publish(Float64(data=y))
+    def on_position(self, data: bytes):
+        _, x1, x2, _ = common.read_stamped(data)
+        y = float(self.field.psi(np.array((x1, x2)))) + self.noise.sample()
+        self.pub.publish(common.float64(y))
         self.samples += 1
 
 
