@@ -3,7 +3,7 @@
 1. lockstep: steps per second of the source-seeking graph (esdi_ros.launch, Fig. 4 a = 1)
    and of a bare ring of four rclpy processes that only forward a std_msgs/Float64 (the
    transport's own limit here), measured alternately in one run, and their ratio;
-2. realtime at 200 Hz: achieved rate, timer jitter, late and missed ticks, force age.
+2. realtime at 200 Hz: achieved rate, timer jitter, late steps and missed slots, force age.
 
 Both use the nodes' executor (EventsExecutor; ESDI_EXECUTOR=single for the
 SingleThreadedExecutor) and QoS (esdi_ros.nodes.common.data_qos).  Rates count from
@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import signal
 import statistics
 import subprocess
 import sys
@@ -34,6 +35,7 @@ def ring_node(role: int, steps: int) -> int:
     from std_msgs.msg import Float64
 
     from esdi_ros.nodes import common
+    signal.signal(signal.SIGINT, common._quiet_sigint)       # the nodes' quiet stop
     rclpy.init()
     node = rclpy.create_node(f'ring{role}')
     qos = common.data_qos()
@@ -59,10 +61,7 @@ def ring_node(role: int, steps: int) -> int:
         state['t0'] = time.monotonic()
         pub.publish(Float64(data=1.0))
     try:
-        while rclpy.ok() and not state['done']:
-            ex.spin_once(timeout_sec=0.25)
-    except Exception:
-        pass
+        common.spin(node, lambda: state['done'], ex)
     finally:
         node.destroy_node()
         rclpy.try_shutdown()
@@ -127,7 +126,7 @@ def main(argv=None) -> int:
         rt = sc.with_values('plant', duration=args.realtime, mode='realtime', real_time_factor=1.0)
         s = graph(rt, domain_id=domain)
         print(f"realtime: {s['achieved_rate_hz']:.2f} of {s['target_rate_hz']:g} Hz over {s['wall_s']:.2f} s, "
-              f"{s['late_steps']} late + {s['missed_ticks']} missed of {s['steps']} ticks "
+              f"{s['late_steps']} late + {s['missed_slots']} missed slots of {s['steps']} steps "
               f"({100 * s['late_fraction']:.2f} %, goal < 1 %), jitter {s['tick_jitter_ms']:.3f} ms "
               f"(max lag {s['tick_lag_ms_max']:.2f} ms), {s['stale_steps']} steps with an older force "
               f"(max age {s['force_age_max_samples']} samples), round trip {s['round_trip_ms_mean']:.2f} ms mean "

@@ -26,7 +26,8 @@ endpoints matched (readiness handshake, :mod:`esdi_ros.nodes.common`).
 DDS isolation: ``ROS_DOMAIN_ID`` is ``domain_id`` if given, else the environment's
 ``ROS_DOMAIN_ID`` if set, else a random domain in 1..200 whose Fast DDS discovery ports
 (participants 0..3) are free on this machine.  ``ROS_AUTOMATIC_DISCOVERY_RANGE`` is
-``discovery_range`` if given, else the environment's, else ``LOCALHOST``.
+``discovery_range`` if given, else the environment's, else ``LOCALHOST``.  Fast DDS gets
+the profile :data:`FASTDDS_PROFILE` (<run dir>/fastdds.xml: 50 ms heartbeats).
 
 End: when the plant exits with 0 the run is complete; nodes with ``ends_itself=True``
 get ``finish_timeout`` s to exit on their own, then every node still running gets
@@ -66,6 +67,20 @@ RANDOM_DOMAINS = (1, 200)
 DISCOVERY_RANGES = ('LOCALHOST', 'SUBNET', 'OFF', 'SYSTEM_DEFAULT')
 #: lines of a failed node's log that the error report shows
 TAIL_LINES = 15
+#: Fast DDS profile of a run (rmw_fastrtps takes the ROS QoS from rclpy and the rest from
+#: this default profile): writers send a heartbeat every 50 ms instead of every 3 s, so a
+#: sample a slow reader lost in transit is resent within ~50 ms, and the plant's final
+#: wait for acknowledgements takes ~0.06 s instead of ~2.5 s (measured).  Used unless
+#: FASTRTPS_DEFAULT_PROFILES_FILE is set already.
+FASTDDS_PROFILE = '''<?xml version="1.0" encoding="UTF-8" ?>
+<profiles xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
+  <data_writer profile_name="esdi_ros_writer" is_default_profile="true">
+    <times>
+      <heartbeatPeriod><sec>0</sec><nanosec>50000000</nanosec></heartbeatPeriod>
+    </times>
+  </data_writer>
+</profiles>
+'''
 
 _PROGRESS = re.compile(r': step (\d+) of (\d+), t = ([0-9.eE+-]+) s, ([0-9.]+) steps/s, ([0-9.eE+-]+) x real time')
 _SUMMARY = re.compile(r'^\S+: summary (\{.*\})\s*$')
@@ -335,6 +350,8 @@ class Graph:
         env['PYTHONPATH'] = pkg_root + (os.pathsep + env['PYTHONPATH'] if env.get('PYTHONPATH') else '')
         env.update(ROS_DOMAIN_ID=str(self.domain_id), ROS_AUTOMATIC_DISCOVERY_RANGE=self.discovery,
                    PYTHONUNBUFFERED='1', RCUTILS_COLORIZED_OUTPUT='0')
+        if not env.get('FASTRTPS_DEFAULT_PROFILES_FILE'):
+            env['FASTRTPS_DEFAULT_PROFILES_FILE'] = str(self.run_dir / 'fastdds.xml')
         return env
 
     def write_files(self) -> dict:
@@ -342,6 +359,7 @@ class Graph:
         self.run_dir.mkdir(parents=True, exist_ok=True)
         main = self.run_dir / 'params.yaml'
         self.scenario.write_params_file(main)
+        (self.run_dir / 'fastdds.xml').write_text(FASTDDS_PROFILE)
         files = {}
         for spec in self.specs:
             files[spec.name] = [main]

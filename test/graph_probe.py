@@ -10,7 +10,6 @@ import sys
 import numpy as np
 import rclpy
 from geometry_msgs.msg import PointStamped, Vector3Stamped
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from std_msgs.msg import Float64
 
@@ -54,13 +53,8 @@ class Probe(Node):
 def main():
     rclpy.init(args=sys.argv)
     node = Probe()
-    executor = common.make_executor()
-    executor.add_node(node)
     try:
-        while rclpy.ok() and not node.done:
-            executor.spin_once(timeout_sec=0.25)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
+        common.spin(node, lambda: node.done)
     finally:
         node.save()
         node.destroy_node()

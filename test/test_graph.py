@@ -115,7 +115,7 @@ def test_realtime_run_is_complete_and_reports_its_timing(config_dir, tmp_path):
     s = res.summary
     assert s['mode'] == 'realtime' and s['steps'] == sc.steps
     assert s['target_rate_hz'] == pytest.approx(200.0)
-    assert 0 <= s['late_steps'] <= sc.steps and s['missed_ticks'] >= 0 and 0 <= s['late_fraction'] <= 1
+    assert 0 <= s['late_steps'] <= sc.steps and s['missed_slots'] >= 0 and 0 <= s['late_fraction'] <= 1
     assert s['forces_received'] <= sc.steps and s['forces_out_of_order'] == 0
     assert 0 <= s['stale_steps'] <= sc.steps and s['force_age_max_samples'] >= 0
     assert np.array_equal(d['position'][0], [-9.0, 7.0])
@@ -125,14 +125,14 @@ def test_realtime_run_is_complete_and_reports_its_timing(config_dir, tmp_path):
 
 
 def test_tick_statistics():
-    """Late and missed ticks of the realtime timer (plant.tick_statistics), slots of 5 ms:
-    on time, 0.1 ms late, 3 ms late (> half a period), then two slots skipped."""
+    """Late and missed steps of the realtime timer (plant.tick_statistics), slots of 5 ms:
+    steps on time, 0.1 ms late, 3 ms late (> half a period) and 10 ms late, when 6 slots
+    had passed (two never got their step)."""
     from esdi_ros.nodes.plant import tick_statistics
-    lags = np.array([0.0, 0.0001, 0.003, 0.0])
-    times = np.array([0.005, 0.010, 0.015, 0.030]) + lags
-    s = tick_statistics(times, lags, 0.005)
-    assert s['late_steps'] == 1
-    assert s['missed_ticks'] == 2               # the 4th tick fired in slot 6
-    assert s['late_fraction'] == pytest.approx(3 / 6)
-    assert s['tick_lag_ms_max'] == pytest.approx(3.0)
+    s = tick_statistics([0.0, 0.0001, 0.003, 0.010], 0.005, 6)
+    assert s['late_steps'] == 2
+    assert s['missed_slots'] == 2
+    assert s['late_fraction'] == pytest.approx(4 / 6)
+    assert s['tick_lag_ms_max'] == pytest.approx(10.0)
     assert s['behind_ms'] == pytest.approx(10.0)
+    assert tick_statistics([], 0.005, 0)['late_steps'] == 0

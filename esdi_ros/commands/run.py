@@ -73,7 +73,7 @@ def run(args, extra=()) -> int:
     print(f'  final position   ({q[0]:.6g}, {q[1]:.6g}) m')
     if s['mode'] == 'realtime':
         print(f"  realtime         {s['achieved_rate_hz']:.1f} of {s['target_rate_hz']:g} Hz, "
-              f"{s['late_steps']} late and {s['missed_ticks']} missed ticks ({100 * s['late_fraction']:.2f} %), "
+              f"{s['late_steps']} late steps, {s['missed_slots']} missed slots ({100 * s['late_fraction']:.2f} %), "
               f"timer jitter {s['tick_jitter_ms']:.3f} ms, max lag {s['tick_lag_ms_max']:.2f} ms")
         print(f"  force age        {s['stale_steps']} steps applied an older force (max "
               f"{s['force_age_max_samples']} samples); round trip {s['round_trip_ms_mean']:.2f} ms mean, "

@@ -59,7 +59,7 @@ from ..core.params import FIELD_OWNERS, FIELD_TYPE, MANIFOLD_OWNERS, MANIFOLD_TY
 
 __all__ = ['FRAME_ID', 'READY_TOPIC', 'DATA_DEPTH', 'data_qos', 'ready_qos', 'step_stamp_ns', 'stamp_msg',
            'stamp_ns', 'sample_index', 'declare_parameters', 'refuse_invalid_changes', 'ReadyReporter',
-           'ReadinessMonitor', 'EsdiNode', 'main', 'make_executor', 'steady_clock', 'guarded', 'params_files']
+           'ReadinessMonitor', 'EsdiNode', 'main', 'make_executor', 'steady_clock', 'guarded', 'params_files', 'spin']
 
 #: the readiness handshake's topic (relative: it moves with the graph's namespace)
 READY_TOPIC = 'graph_ready'
@@ -481,6 +481,19 @@ def make_executor(context=None):
     return EventsExecutor(context=context)
 
 
+def spin(node, done=lambda: False, executor=None):
+    """Spin ``node`` (on :func:`make_executor`'s executor unless given) until ``done()``
+    or until SIGINT / SIGTERM shut the context down."""
+    if executor is None:
+        executor = make_executor()
+        executor.add_node(node)
+    try:
+        while rclpy.ok() and not done():
+            executor.spin_once(timeout_sec=0.25)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+
+
 def _quiet_sigint(signum, frame):
     """Python-level SIGINT handler: rclpy's own handler (installed by rclpy.init, which
     chains to this one) shuts the context down; no KeyboardInterrupt is raised inside a
@@ -516,13 +529,7 @@ def main(cls, args=None) -> int:
             if rclpy.ok():
                 raise
             return 0                            # SIGINT / SIGTERM during start-up
-        executor = make_executor()
-        executor.add_node(node)
-        try:
-            while node.exit_code is None and rclpy.ok():
-                executor.spin_once(timeout_sec=0.25)
-        except (KeyboardInterrupt, ExternalShutdownException):
-            pass
+        spin(node, lambda: node.exit_code is not None)
         code = node.exit_code or 0
         if node.error:
             print(f'{node.get_name()}: error: {node.error}', file=sys.stderr)

@@ -21,11 +21,15 @@ Start
     for and the chain upstream of it.
 
 ``mode: realtime``
-    A timer on the steady clock fires every h / real_time_factor s; each tick applies the
-    latest force received (zero-order hold; zero before the first) for one step of h.
-    At the end the plant reports the achieved rate, the timer's jitter, late and missed
-    ticks (:func:`tick_statistics`), the force age in samples (0: the force of the
-    previous sample had arrived in time) and the loop's round-trip latency.
+    A timer on the steady clock fires every h / real_time_factor s (slot m at m h /
+    real_time_factor after the start); each tick brings the plant to sample m, applying
+    the latest force received (zero-order hold; zero before the first) for each step of
+    h: one step normally, and after a tick that rcl had to skip the missed steps too (at
+    most :data:`MAX_CATCH_UP`), each published, so simulated time keeps pace with the wall
+    clock.  At the end the plant reports the achieved rate, late steps (run more than
+    half a period after their slot), missed slots, the jitter (:func:`tick_statistics`),
+    the force age in samples (0: the force of the previous sample had arrived in time)
+    and the loop's round-trip latency.
 
 At the end it publishes /clock = t_N, waits until its messages are acknowledged, prints
 one line ``<name>: summary {json}`` on stdout (steps, final position and velocity,
@@ -50,14 +54,17 @@ from . import common
 
 #: wall-clock seconds between progress lines
 PROGRESS_PERIOD = 1.0
-#: how long (s, in total) the plant waits at the end for its last messages to be
-#: acknowledged.  The data are sent at once; Fast DDS acknowledges the last sample only
-#: with its next periodic heartbeat (about 2.5 s later, measured), so this is a bounded
-#: grace for retransmissions, not a guarantee.
-ACK_TIMEOUT = 0.5
+#: how long (s, in total) the plant waits at the end until every reliable subscriber has
+#: acknowledged its messages (a slow listener, e.g. a recorder, may still need
+#: retransmissions).  Fast DDS acknowledges after the writer's next heartbeat: with its
+#: default period of 3 s that takes ~2.5 s (measured); esdi run sets 50 ms (launch.py,
+#: FASTDDS_PROFILE): ~0.06 s.
+ACK_TIMEOUT = 5.0
 RCLError = _rclpy.RCLError
 #: realtime: publish times kept for the round-trip latency (samples)
 SENT_RING = 4096
+#: realtime: steps one tick may take to catch up with the slots rcl skipped
+MAX_CATCH_UP = 10
 
 
 class Plant(common.EsdiNode):
@@ -122,6 +129,7 @@ class Plant(common.EsdiNode):
         self.publish_sample()
         if self.mode == 'realtime':
             self.t_timer = time.monotonic()
+            self.slot = 0
             self.tick_timer = self.create_timer(self.period, self.on_tick, clock=common.steady_clock())
 
     # -- one sample ----------------------------------------------------------------------------
@@ -183,11 +191,16 @@ class Plant(common.EsdiNode):
         if self.state != 'running':
             return
         now = time.monotonic()
-        # when rcl scheduled this tick: one period before its next call
-        due = self.period - self.tick_timer.time_until_next_call() * 1e-9
-        self.lags.append((now - self.t_timer, due))
-        self.ages.append(self.k - self.force_k)             # 0: the force of sample k is here
-        self.advance(self.force)
+        # the slot rcl fired this tick for: one period before its next call
+        due = now + self.tick_timer.time_until_next_call() * 1e-9 - self.period
+        slot = int(round((due - self.t_timer) / self.period))
+        self.slot = slot
+        for _ in range(min(max(slot - self.k, 1), MAX_CATCH_UP)):      # catch up skipped slots
+            self.lags.append(now - (self.t_timer + (self.k + 1) * self.period))
+            self.ages.append(self.k - self.force_k)         # 0: the force of sample k is here
+            self.advance(self.force)
+            if self.state != 'running':
+                break
 
     # -- watchdog, progress, end -------------------------------------------------------------
     @common.guarded
@@ -255,7 +268,7 @@ class Plant(common.EsdiNode):
                 f"{s['real_time_factor']:.3g} x real time); {final_text}")
         if self.mode == 'realtime':
             text += (f"; realtime: {s['achieved_rate_hz']:.1f} of {s['target_rate_hz']:g} Hz, "
-                     f"{s['late_steps']} late and {s['missed_ticks']} missed ticks "
+                     f"{s['late_steps']} late steps, {s['missed_slots']} missed slots "
                      f"({100 * s['late_fraction']:.2f} %), jitter {s['tick_jitter_ms']:.3f} ms, stale forces {s['stale_steps']}, force age max "
                      f"{s['force_age_max_samples']} samples, round trip {s['round_trip_ms_mean']:.2f} ms mean")
         self.get_logger().info(text)
@@ -271,8 +284,7 @@ class Plant(common.EsdiNode):
         s = {'node': self.get_name(), 'mode': self.mode, 'steps': self.n, 'h': self.h, 't_end': self.n * self.h,
              **final, 'wall_s': wall, 'steps_per_s': self.n / wall, 'real_time_factor': self.n * self.h / wall}
         if self.mode == 'realtime':
-            ticks = np.array(self.lags).reshape(-1, 2)
-            s.update(tick_statistics(ticks[:, 0], ticks[:, 1], self.period))
+            s.update(tick_statistics(self.lags, self.period, self.slot))
             ages = np.array(self.ages)
             lat = np.array(self.latencies) if self.latencies else np.zeros(1)
             s.update({'target_rate_hz': 1.0 / self.period, 'achieved_rate_hz': self.n / wall,
@@ -284,26 +296,26 @@ class Plant(common.EsdiNode):
         return s
 
 
-def tick_statistics(times, lags, period: float) -> dict:
-    """Timer statistics of the realtime ticks: ``times`` (s after the timer was created)
-    and ``lags`` (s after the slot rcl fired them for: period - time_until_next_call),
-    one per step.
+def tick_statistics(lags, period: float, slots: int) -> dict:
+    """Timer statistics of the realtime steps: ``lags`` (s after its slot: step i is due
+    i periods after the timer started), one per step, and the number of ``slots`` that
+    had passed at the last tick.
 
-    rcl fires a timer in the slots m period after its creation and skips the slots it
-    missed (it keeps the phase).  ``late_steps``: ticks that lag their slot by more than
-    half a period; ``missed_ticks``: slots without a tick (the simulation fell behind
-    the wall clock by that many steps); ``late_fraction`` = (late + missed) / slots;
-    ``tick_jitter_ms``: standard deviation of the lags, ``tick_lag_ms_max`` the largest;
-    ``behind_ms``: how far the last tick ran after its due time (ticks n period)."""
-    if times.size == 0:
-        return {'late_steps': 0, 'missed_ticks': 0, 'late_fraction': 0.0, 'tick_jitter_ms': 0.0,
+    ``late_steps``: steps run more than half a period after their slot (a late tick, or
+    a catch-up step after a skipped slot); ``missed_slots``: slots that never got their
+    step (more than MAX_CATCH_UP behind: simulated time fell behind the wall clock by
+    that many steps); ``late_fraction`` = (late + missed) / slots; ``tick_jitter_ms``:
+    standard deviation of the lags, ``tick_lag_ms_max`` the largest; ``behind_ms``: the
+    lag of the last step."""
+    lags = np.asarray(lags, dtype=float)
+    if lags.size == 0:
+        return {'late_steps': 0, 'missed_slots': 0, 'late_fraction': 0.0, 'tick_jitter_ms': 0.0,
                 'tick_lag_ms_max': 0.0, 'behind_ms': 0.0}
-    last_slot = int(round((times[-1] - lags[-1]) / period))
     late = int(np.sum(lags > period / 2))
-    missed = max(last_slot - times.size, 0)
-    return {'late_steps': late, 'missed_ticks': missed, 'late_fraction': (late + missed) / max(last_slot, 1),
+    missed = max(int(slots) - lags.size, 0)
+    return {'late_steps': late, 'missed_slots': missed, 'late_fraction': (late + missed) / max(slots, lags.size),
             'tick_jitter_ms': float(np.std(lags) * 1e3), 'tick_lag_ms_max': float(np.max(lags) * 1e3),
-            'behind_ms': float((times[-1] - times.size * period) * 1e3)}
+            'behind_ms': float(lags[-1] * 1e3)}
 
 
 def main(args=None) -> int:
