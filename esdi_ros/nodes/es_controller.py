@@ -1,0 +1,73 @@
+"""The ``es_controller`` node: the classical extremum-seeking controller of eqs. (6a-c)
+(Section 3), with a constant or a shrinking amplitude.
+
+Subscribes ``signal_hp`` (std_msgs/Float64, y_k - eta_k from the unchanged ``highpass``
+node, eq. 6d) and ``state`` (geometry_msgs/PointStamped, only for its stamp t_k);
+publishes, for each sample k,
+
+* ``theta``      (std_msgs/Float64) theta_k = theta_hat_k + a_k sin(eps t_k)   (eq. 6a)
+* ``theta_hat``  (std_msgs/Float64) theta_hat_k                                 (eq. 6b)
+* ``amplitude``  (std_msgs/Float64) a_k  (constant, or a' = -eps^2 a with amplitude_decay)
+
+then advances (theta_hat, xi, a) by one call of
+:class:`esdi_ros.core.digital.EsControllerStep` with y_k - eta_k (xi' = -omega_l xi +
+omega_l (y - eta) a sin(eps t), theta_hat' = k xi, exact under the held product).  These
+are the calls and the order of :func:`esdi_ros.core.simulate.run_es_digital`.  The k-th
+signal_hp is paired with the k-th state stamp, first in first out, exactly as the
+source-seeking ``controller`` pairs signal_hp with position stamps
+(:class:`esdi_ros.nodes.controller.Controller`, whose pairing this node reuses).
+Publishers keep :data:`esdi_ros.nodes.siso_plant.RECORD_DEPTH` samples (see there).
+"""
+from __future__ import annotations
+
+import sys
+from collections import deque
+
+from geometry_msgs.msg import PointStamped
+from std_msgs.msg import Float64
+
+from ..core.digital import EsControllerStep
+from . import common
+from .controller import Controller
+from .siso_plant import publisher_qos
+
+
+class EsController(Controller):
+    """(state stamp, signal_hp) -> theta, theta_hat, amplitude: one ``EsControllerStep`` per pair."""
+
+    KEY = 'es_controller'
+
+    def build(self, p):
+        self.h = 1.0 / p['sample_rate']
+        decay_rate = p['epsilon'] ** 2 if p['amplitude_decay'] else 0.0
+        self.es = EsControllerStep(p['epsilon'], p['omega_l'], p['k'], self.h, decay_rate)
+        self.theta_hat, self.xi, self.a = float(p['theta_hat0']), float(p['xi0']), float(p['amplitude'])
+        self.stamps: deque = deque()
+        self.signals: deque = deque()
+        self.samples = 0
+        self.dropped = 0
+        qos, out = common.data_qos(), publisher_qos()
+        self.theta_pub = self.create_publisher(Float64, 'theta', out)
+        self.theta_hat_pub = self.create_publisher(Float64, 'theta_hat', out)
+        self.amplitude_pub = self.create_publisher(Float64, 'amplitude', out)
+        self.state_sub = self.create_subscription(PointStamped, 'state', self.on_position, qos, raw=True)
+        self.hp_sub = self.create_subscription(Float64, 'signal_hp', self.on_signal_hp, qos, raw=True)
+
+    def _pair(self):
+        while self.stamps and self.signals:
+            t_ns, y_hp = self.stamps.popleft(), self.signals.popleft()
+            t = common.sample_index(t_ns, self.h) * self.h
+            th, a = self.theta_hat, self.a
+            self.theta_pub.publish(common.float64(float(self.es.theta(t, th, a))))
+            self.theta_hat_pub.publish(common.float64(th))
+            self.amplitude_pub.publish(common.float64(a))
+            self.theta_hat, self.xi, self.a = (float(v) for v in self.es(t, th, self.xi, a, y_hp))
+            self.samples += 1
+
+
+def main(args=None) -> int:
+    return common.main(EsController, args)
+
+
+if __name__ == '__main__':
+    sys.exit(main())
