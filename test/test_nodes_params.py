@@ -159,3 +159,23 @@ def test_nodes_declare_their_table_and_refuse_runtime_changes(config_dir):
                 out, err = p.communicate()
             assert 'Traceback' not in err, (name, err)
     assert all(p.returncode == 0 for p in procs.values()), {n: p.returncode for n, p in procs.items()}
+
+
+def test_section_that_misses_a_namespaced_node_is_reported(config_dir, tmp_path):
+    """In a namespace, rcl applies a section 'sensor' to /sensor only: the node warns that
+    its parameters keep their defaults (and keeps running)."""
+    err = tmp_path / 'err.txt'
+    with open(err, 'w') as fh:
+        p = subprocess.Popen([sys.executable, '-m', 'esdi_ros.nodes.sensor', '--ros-args', '-r', '__ns:=/robot1',
+                              '--params-file', str(config_dir / 'fig4_disk_a1.yaml')], stderr=fh)
+    try:
+        deadline = time.monotonic() + 60
+        while 'does not apply' not in err.read_text() and time.monotonic() < deadline:
+            assert p.poll() is None, err.read_text()
+            time.sleep(0.1)
+    finally:
+        p.send_signal(2)
+        p.wait(timeout=15)
+    assert p.returncode == 0
+    assert (f"section 'sensor' of {config_dir / 'fig4_disk_a1.yaml'} does not apply to /robot1/sensor (rcl reads "
+            "it as '/sensor'): its parameters keep their defaults") in err.read_text()

@@ -37,6 +37,7 @@ from __future__ import annotations
 import functools
 import math
 import os
+import re
 import signal
 import sys
 import time
@@ -210,12 +211,21 @@ def _flat(d, prefix=''):
     return out
 
 
-def _wildcard_only_keys(node, argv) -> set:
-    """Keys that reach the node only through wildcard sections (``/**``) of its params
-    files: a shared file may hold keys that this node does not declare."""
+def _section_pattern(section: str):
+    """The node names a params-file section applies to, as rcl matches them: a fully
+    qualified name ('sensor' means '/sensor'), '*' one name token, '**' any number."""
+    parts = [t for t in str(section).strip('/').split('/') if t]
+    rx = ''.join('(?:/[^/]+)*' if t == '**' else '/[^/]+' if t == '*' else '/' + re.escape(t) for t in parts)
+    return re.compile(f'^{rx}$')
+
+
+def _params_sections(node, argv) -> tuple:
+    """(keys of the wildcard sections that apply to this node, keys of the sections that
+    name it exactly, sections that name a node of its name elsewhere -- meant for it, but
+    rcl does not apply them --, whether an exact one applies)."""
     files, inline = _ros_args(argv)
-    names = {node.get_name(), node.get_fully_qualified_name(), node.get_fully_qualified_name().lstrip('/')}
-    wild, mine = set(), set(inline)
+    fqn = node.get_fully_qualified_name()
+    wild, mine, elsewhere, exact = set(), set(inline), [], False
     for path in files:
         try:
             with open(path, encoding='utf-8') as fh:
@@ -223,12 +233,18 @@ def _wildcard_only_keys(node, argv) -> set:
         except (OSError, yaml.YAMLError):
             continue                      # rcl has read it already; nothing to add here
         for section, body in doc.items() if isinstance(doc, dict) else ():
+            section = str(section)
+            if not _section_pattern(section).match(fqn):
+                if '*' not in section and section.rstrip('/').rsplit('/', 1)[-1] == node.get_name():
+                    elsewhere.append((section, path))
+                continue
             params = _flat(body.get('ros__parameters') if isinstance(body, dict) else None)
-            if '*' in str(section):
+            if '*' in section:
                 wild |= set(params)
-            elif str(section) in names:
+            else:
                 mine |= set(params)
-    return wild - mine
+                exact = True
+    return wild, mine, elsewhere, exact
 
 
 def declare_parameters(node, key: str, argv=None) -> dict:
@@ -256,9 +272,16 @@ def declare_parameters(node, key: str, argv=None) -> dict:
         if spec.name not in values:
             declare(spec)
     declared = set(values) | {'use_sim_time'}
-    unknown = sorted(k for k in overrides if not node.has_parameter(k) and not k.startswith('qos_overrides.'))
-    if unknown:
-        unknown = [k for k in unknown if k not in _wildcard_only_keys(node, argv)]
+    wild, mine, elsewhere, exact = _params_sections(node, argv)
+    if elsewhere and not exact:
+        section, path = elsewhere[0]
+        name = node.get_name()
+        node.get_logger().warning(
+            f"section '{section}' of {path} does not apply to {node.get_fully_qualified_name()} (rcl reads it "
+            f"as '/{section.lstrip('/')}'): its parameters keep their defaults; in a namespace name the "
+            f'section /<namespace>/{name} or /**/{name}')
+    unknown = sorted(k for k in overrides if not node.has_parameter(k) and not k.startswith('qos_overrides.')
+                     and not (k in wild and k not in mine))
     if unknown:
         more = f' (and {len(unknown) - 1} more: {", ".join(unknown[1:])})' if len(unknown) > 1 else ''
         raise ParameterError(f'{unknown[0]}: unknown parameter{more}; {node.get_name()} declares: '
