@@ -25,6 +25,9 @@ def add_arguments(p):
                    help='directory for the parameter file and the node logs (default: a new temporary one)')
     p.add_argument('--no-progress', action='store_true', help='no progress bar')
     p.add_argument('--json', action='store_true', help="print the plant's summary as JSON")
+    p.add_argument('--field-map', action='store_true',
+                   help='also start the field_map node: psi_bar_M as nav_msgs/OccupancyGrid (field_map), the '
+                   'trajectory (path) and the dither curve (dither marker) for Foxglove / RViz; recorded with --bag')
     p.add_argument('--bag', metavar='PATH', help='record the run with the recorder node into this rosbag2 bag '
                    '(refused if it exists); at the end print esdi check\'s summary and write the plot PATH.png')
 
@@ -40,9 +43,17 @@ def scenario_of(args):
 def run(args, extra=()) -> int:
     from .. import launch
     sc = scenario_of(args)
+    if getattr(args, 'field_map', False):
+        extra = [*extra, launch.NodeSpec('field_map', wait=True, ends_itself=False)]
     if args.bag:
         from .bag import recorder_node
-        extra = [*extra, recorder_node(args.bag)]
+        rec = recorder_node(args.bag)
+        if getattr(args, 'field_map', False):
+            from ..core.params import NODE_SPECS
+            from ..nodes.field_map import TOPICS
+            default = next(s.default for s in NODE_SPECS['recorder'] if s.name == 'topics')
+            rec.params = {**(rec.params or {}), 'topics': [*(rec.params or {}).get('topics', default), *TOPICS]}
+        extra = [*extra, rec]
     g = launch.Graph(sc, extra, run_dir=args.run_dir, domain_id=args.domain_id, discovery=args.discovery_range,
                      progress=False if args.no_progress else None)
     print(f'esdi run: {sc.source}: {", ".join(s.name for s in g.specs)} on ROS_DOMAIN_ID={g.domain_id} '
@@ -67,10 +78,15 @@ def run(args, extra=()) -> int:
             code, out['bag_check'] = report_recording(args.bag, text=False)
         print(json.dumps(out, indent=2))
         return code
-    q = s['final_position']
     print(f"{sc.source}: {s['mode']} run of the node graph, {s['steps']} steps, {s['t_end']:g} s simulated in "
           f"{s['wall_s']:.2f} s ({s['steps_per_s']:.0f} steps/s, {s['real_time_factor']:.3g}x real time)")
-    print(f'  final position   ({q[0]:.6g}, {q[1]:.6g}) m')
+    if 'final_position' in s:
+        q = s['final_position']
+        print(f'  final position   ({q[0]:.6g}, {q[1]:.6g}) m')
+    else:                                               # the classical graph's siso_plant
+        x = s['final_state']
+        print(f"  final state      x = ({x[0]:.6g}, {x[1]:.6g}), y = {s['final_output']:.6g}, "
+              f"theta = {s['final_theta']:.6g}")
     if s['mode'] == 'realtime':
         print(f"  realtime         {s['achieved_rate_hz']:.1f} of {s['target_rate_hz']:g} Hz, "
               f"{s['late_steps']} late steps, {s['missed_slots']} missed slots ({100 * s['late_fraction']:.2f} %), "

@@ -214,9 +214,11 @@ NODE_SPECS: dict[str, list[Spec]] = {
         _s('region', [0.0, 0.0, 0.0, 0.0], 'x0, x1, y0, y1 of the map; all equal: the square around '
            "psi's maximizer that esdi landscape uses", 'm', length=4),
         _s('resolution', 0.1, 'side of a map cell', 'm', low=0.0, low_open=True),
-        _s('path_period', 0.1, 'publish path and the dither marker every this much simulated time',
+        _s('path_period', 0.2, 'one pose of path and one dither marker every this much simulated time',
            's', low=0.0, low_open=True),
-        _s('path_length', 20000, 'poses kept in path (the oldest are dropped)', 'poses', low=1),
+        _s('path_publish_period', 1.0, 'publish path (all poses kept) every this much simulated time',
+           's', low=0.0, low_open=True),
+        _s('path_length', 2000, 'poses kept in path (the oldest are dropped)', 'poses', low=1),
         _s('marker_points', 96, 'points of the dither curve marker', low=8),
     ],
     # recorder and replay (issue 4): see esdi_ros/nodes/recorder.py and replay.py

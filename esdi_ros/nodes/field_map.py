@@ -20,11 +20,13 @@ Publishes
 ``path`` (nav_msgs/Path)
     the positions q_k received on ``position`` (geometry_msgs/PointStamped), one pose per
     ``path_period`` s of simulated time, at most ``path_length`` poses (the oldest are
-    dropped); stamped with the newest sample's t_k.
+    dropped), published every ``path_publish_period`` s (each message holds every pose
+    kept, so this bounds a recording: 200 s of Fig. 4 give 200 messages of at most 1000
+    poses, ~8 MB); stamped with the newest pose's t_k.
 ``dither`` (visualization_msgs/Marker, LINE_STRIP, namespace ``dither``, id 0)
     the curve dM around the current orbit centre q~_k = q_k - (mu/m) u(tau_k) +
     eps (kappa/m) (mu/m) U(tau_k) (eq. 26, :func:`esdi_ros.core.dynamics.transformed`),
-    i.e. q~_k + (mu/m) u(tau) for ``marker_points`` values of tau; published with path.
+    i.e. q~_k + (mu/m) u(tau) for ``marker_points`` values of tau; one per pose of path.
 
 The scenario (field, manifold, plant, controller) comes from ``scenario_file``, or else
 from the first ``--params-file`` of the command line that is a scenario (has the
@@ -40,17 +42,20 @@ import sys
 from collections import deque
 
 import numpy as np
-from geometry_msgs.msg import Point, Pose, PoseStamped, Quaternion
+from geometry_msgs.msg import Point, PointStamped, Pose, PoseStamped, Quaternion, Vector3
 from nav_msgs.msg import MapMetaData, OccupancyGrid, Path
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from std_msgs.msg import ColorRGBA, Float64MultiArray, Header
 from visualization_msgs.msg import Marker
-from geometry_msgs.msg import PointStamped, Vector3
 
 from ..core import landscape
 from ..core.dynamics import transformed
 from ..core.errors import ParameterError
 from . import common
+
+
+#: the topics this node publishes (``esdi run --field-map --bag`` records them)
+TOPICS = ('field_map', 'field_map_scale', 'path', 'dither')
 
 
 def latched_qos():
@@ -88,8 +93,9 @@ class FieldMap(common.EsdiNode):
         gv, w, h = landscape.map_grid(field, manifold, region, p['resolution'])
         cells, lo, hi = landscape.occupancy(gv.psi_bar)
         self.period_ns = int(round(p['path_period'] * 1e9))
+        self.publish_ns = int(round(p['path_publish_period'] * 1e9))
         self.poses: deque = deque(maxlen=p['path_length'])
-        self.last_ns = None
+        self.last_ns = self.published_ns = None
         tau = np.linspace(0.0, 2 * np.pi, p['marker_points'] + 1)
         self.curve = self.scale * self.law.manifold.u(tau)      # closed LINE_STRIP
         self.map_pub = self.create_publisher(OccupancyGrid, 'field_map', latched_qos())
@@ -117,7 +123,9 @@ class FieldMap(common.EsdiNode):
         q = np.array((msg.point.x, msg.point.y))
         self.poses.append(PoseStamped(header=header, pose=Pose(position=Point(x=q[0], y=q[1], z=0.0),
                                                                 orientation=Quaternion(w=1.0))))
-        self.path_pub.publish(Path(header=header, poses=list(self.poses)))
+        if self.published_ns is None or ns - self.published_ns >= self.publish_ns:
+            self.published_ns = ns
+            self.path_pub.publish(Path(header=header, poses=list(self.poses)))
         centre, _ = transformed(self.law, self.mass, self.damping, ns * 1e-9, q, np.zeros(2))
         pts = self.curve + centre
         self.marker_pub.publish(Marker(
