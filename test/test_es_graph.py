@@ -122,6 +122,18 @@ def test_realtime_mode_runs_the_classical_graph(tmp_path):
     assert np.isfinite(s['final_theta'])
 
 
+def test_esdi_run_reports_the_classical_final_state(capsys):
+    from esdi_ros import cli
+    argv = ['run', str(CONFIG / 'fig2_a07.yaml'), '--duration', '200', '--set', RATE[0], '--no-progress',
+            '--domain-id', str(launch.choose_domain_id(env={}))]
+    assert cli.main(argv) == 0
+    out = capsys.readouterr().out
+    ref = sim.run_digital(scenario.load(CONFIG / 'fig2_a07.yaml', RATE), duration=200.0)
+    x = ref.final['x']
+    # the report prints x with 6 significant digits
+    assert f'final state      x = ({x[0]:.6g}, {x[1]:.6g})' in out
+
+
 @pytest.mark.parametrize('node, args, message', [
     ('es_controller', ['-p', 'epsilon:=-1.0'], 'epsilon = -1.0: expected a floating-point number > 0'),
     ('es_controller', ['-p', 'amplitude:=1'], 'amplitude'),

@@ -95,3 +95,11 @@ def test_run_with_field_map_records_map_path_and_dither(tmp_path, capsys):
         qk = at[mk.header.stamp.sec * 10**9 + mk.header.stamp.nanosec]
         gap = np.min(np.linalg.norm(pts - qk, axis=1))
         assert gap < eps_kappa_U + 2 * np.pi / 96
+
+
+def test_field_map_refuses_a_classical_scenario():
+    p = subprocess.run([sys.executable, '-m', 'esdi_ros.nodes.field_map', '--ros-args', '--params-file',
+                        str(CONFIG / 'fig2_a04.yaml')], capture_output=True, text=True, timeout=60,
+                       env={**__import__('os').environ, 'ROS_DOMAIN_ID': str(launch.choose_domain_id(env={}))})
+    lines = p.stderr.strip().splitlines()
+    assert p.returncode == 2 and len(lines) == 1 and 'has no 2-D landscape' in lines[0], p.stderr
