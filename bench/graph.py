@@ -1,8 +1,9 @@
 """Benchmark of the node graph (issue 3; not a test):
 
 1. lockstep: steps per second of the source-seeking graph (esdi_ros.launch, Fig. 4 a = 1)
-   and of a bare ring of four rclpy processes that only forward a std_msgs/Float64 (the
-   transport's own limit here), measured alternately in one run, and their ratio;
+   and of a bare ring of four rclpy processes that only forward a std_msgs/Float64 as
+   raw bytes (the transport's own limit here), measured alternately in one run, and the
+   ratio of the medians;
 2. realtime at 200 Hz: achieved rate, timer jitter, late steps and missed slots, force age.
 
 Both use the nodes' executor (EventsExecutor; ESDI_EXECUTOR=single for the
@@ -51,7 +52,7 @@ def ring_node(role: int, steps: int) -> int:
                 return
         pub.publish(msg)
 
-    sub = node.create_subscription(Float64, f'ring{(role - 1) % RING}', forward, qos)
+    sub = node.create_subscription(Float64, f'ring{(role - 1) % RING}', forward, qos, raw=True)
     ex = common.make_executor()
     ex.add_node(node)
     if role == 0:                                 # start when the ring is closed (both ends matched)
@@ -59,7 +60,7 @@ def ring_node(role: int, steps: int) -> int:
             ex.spin_once(timeout_sec=0.05)
         time.sleep(1.0)                           # let the other links match too
         state['t0'] = time.monotonic()
-        pub.publish(Float64(data=1.0))
+        pub.publish(common.float64(1.0))
     try:
         common.spin(node, lambda: state['done'], ex)
     finally:

@@ -11,7 +11,11 @@ are exact in lockstep, and in realtime as long as the controller lags by fewer t
 dropped with a warning).  The force law is
 :func:`esdi_ros.core.scenario.force_law_of` (the object ``esdi simulate`` uses),
 evaluated at t_k = k h with k recovered from the stamp; with ``hold_average`` it holds
-the mean of the dither terms over [t_k, t_k + h).
+the mean of the dither terms over [t_k, t_k + h).  ``ForceLaw.force(t, y)`` is
+``combine(*terms(t), y)``: the controller evaluates the known functions of time,
+``terms(t_k)``, when position k arrives, while the sensor and the filter work on sample
+k, and only ``combine`` when y_k - eta_k arrives -- the same arithmetic (bit for bit),
+~0.1 ms less per lockstep step (bench/graph.py).
 """
 from __future__ import annotations
 
@@ -26,7 +30,7 @@ from . import common
 
 
 class Controller(common.EsdiNode):
-    """(position stamp, signal_hp) -> force: one ``ForceLaw.force`` call per pair."""
+    """(position stamp, signal_hp) -> force: one ``ForceLaw.force`` (terms, then combine) per pair."""
 
     KEY = 'controller'
 
@@ -44,7 +48,8 @@ class Controller(common.EsdiNode):
 
     @common.guarded
     def on_position(self, data: bytes):
-        self.stamps.append(common.read_stamped(data)[0])
+        t_ns = common.read_stamped(data)[0]
+        self.stamps.append((t_ns, self.law.terms(common.sample_index(t_ns, self.h) * self.h)))
         if len(self.stamps) > common.DATA_DEPTH:
             self.stamps.popleft()
             self.dropped += 1
@@ -60,9 +65,8 @@ class Controller(common.EsdiNode):
 
     def _pair(self):
         while self.stamps and self.signals:
-            t_ns, y_hp = self.stamps.popleft(), self.signals.popleft()
-            k = common.sample_index(t_ns, self.h)
-            f = self.law.force(k * self.h, y_hp)
+            (t_ns, (ff, nrm)), y_hp = self.stamps.popleft(), self.signals.popleft()
+            f = self.law.combine(ff, nrm, y_hp)             # = law.force(t_k, y_hp)
             self.pub.publish(common.stamped(t_ns, float(f[0]), float(f[1])))
             self.samples += 1
 
