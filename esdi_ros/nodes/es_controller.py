@@ -13,9 +13,10 @@ then advances (theta_hat, xi, a) by one call of
 :class:`esdi_ros.core.digital.EsControllerStep` with y_k - eta_k (xi' = -omega_l xi +
 omega_l (y - eta) a sin(eps t), theta_hat' = k xi, exact under the held product).  These
 are the calls and the order of :func:`esdi_ros.core.simulate.run_es_digital`.  The k-th
-signal_hp is paired with the k-th state stamp, first in first out, exactly as the
-source-seeking ``controller`` pairs signal_hp with position stamps
-(:class:`esdi_ros.nodes.controller.Controller`, whose pairing this node reuses).
+signal_hp is paired with the k-th state stamp, first in first out, as the source-seeking
+``controller`` pairs signal_hp with position stamps: both topics are reliable and ordered
+with one message per sample, so the pairs are exact in lockstep (and in realtime while
+neither queue overflows).
 Publishers keep :data:`esdi_ros.nodes.siso_plant.RECORD_DEPTH` samples (see there).
 """
 from __future__ import annotations
@@ -28,11 +29,10 @@ from std_msgs.msg import Float64
 
 from ..core.digital import EsControllerStep
 from . import common
-from .controller import Controller
 from .siso_plant import publisher_qos
 
 
-class EsController(Controller):
+class EsController(common.EsdiNode):
     """(state stamp, signal_hp) -> theta, theta_hat, amplitude: one ``EsControllerStep`` per pair."""
 
     KEY = 'es_controller'
@@ -45,13 +45,22 @@ class EsController(Controller):
         self.stamps: deque = deque()
         self.signals: deque = deque()
         self.samples = 0
-        self.dropped = 0
         qos, out = common.data_qos(), publisher_qos()
         self.theta_pub = self.create_publisher(Float64, 'theta', out)
         self.theta_hat_pub = self.create_publisher(Float64, 'theta_hat', out)
         self.amplitude_pub = self.create_publisher(Float64, 'amplitude', out)
-        self.state_sub = self.create_subscription(PointStamped, 'state', self.on_position, qos, raw=True)
+        self.state_sub = self.create_subscription(PointStamped, 'state', self.on_state, qos, raw=True)
         self.hp_sub = self.create_subscription(Float64, 'signal_hp', self.on_signal_hp, qos, raw=True)
+
+    @common.guarded
+    def on_state(self, data: bytes):
+        self.stamps.append(common.read_stamped(data)[0])
+        self._pair()
+
+    @common.guarded
+    def on_signal_hp(self, data: bytes):
+        self.signals.append(common.read_float64(data))
+        self._pair()
 
     def _pair(self):
         while self.stamps and self.signals:
