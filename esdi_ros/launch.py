@@ -33,7 +33,8 @@ End: when the plant exits with 0 the run is complete; nodes with ``ends_itself=T
 get ``finish_timeout`` s to exit on their own, then every node still running gets
 SIGINT, after ``grace`` s SIGTERM, after 2 s more SIGKILL.  If any node exits before
 the plant has finished, or the plant fails, or the launcher gets Ctrl-C / SIGTERM, the
-same stop sequence runs at once.  The Fast DDS shared-memory files (``/dev/shm/fastrtps_*``)
+same stop sequence runs at once; if the launcher itself is killed, each node gets
+SIGTERM from the kernel (PR_SET_PDEATHSIG).  The Fast DDS shared-memory files (``/dev/shm/fastrtps_*``)
 that a SIGKILLed node owned are removed unless another process still uses them (see
 :func:`owned_shm`).
 The result names the first node that failed, its error line and its log.
@@ -305,6 +306,16 @@ def _tail(log: Path, n: int = TAIL_LINES) -> str:
         return ''
 
 
+def _die_with_parent():
+    """In the child, before exec: SIGTERM when the launcher dies (Linux prctl
+    PR_SET_PDEATHSIG), so a killed ``esdi run`` leaves no node behind either."""
+    try:
+        import ctypes
+        ctypes.CDLL(None, use_errno=True).prctl(1, signal.SIGTERM)     # PR_SET_PDEATHSIG = 1
+    except (OSError, AttributeError):
+        pass
+
+
 class _Terminated(Exception):
     """SIGTERM to the launcher."""
 
@@ -383,8 +394,8 @@ class Graph:
             is_plant = spec.name == self.plant
             fh = open(log, 'w', encoding='utf-8', buffering=1)       # line-buffered: tail -f works
             try:
-                self.procs[spec.name] = subprocess.Popen(
-                    cmd, env=env, stdin=subprocess.DEVNULL, start_new_session=True,
+                self.procs[spec.name] = subprocess.Popen(       # (no thread runs yet: preexec_fn is safe)
+                    cmd, env=env, stdin=subprocess.DEVNULL, start_new_session=True, preexec_fn=_die_with_parent,
                     stdout=subprocess.PIPE if is_plant else fh, stderr=subprocess.STDOUT, text=True, bufsize=1)
             except OSError as err:
                 fh.close()

@@ -136,3 +136,13 @@ def test_tick_statistics():
     assert s['tick_lag_ms_max'] == pytest.approx(10.0)
     assert s['behind_ms'] == pytest.approx(10.0)
     assert tick_statistics([], 0.005, 0)['late_steps'] == 0
+
+
+def test_progress_bar_counts_to_the_last_step(config_dir, tmp_path):
+    """The launcher's progress display (tqdm, fed by the plant's progress lines) ends at N."""
+    import io
+    sc = scenario.load(config_dir / 'fig4_disk_a1.yaml', ['plant.duration=1.5'])
+    out = io.StringIO()
+    res = launch.run_graph(sc, run_dir=tmp_path, progress=True, stream=out)
+    assert res.ok, res.message
+    assert f'{sc.steps}/{sc.steps}' in out.getvalue() and 'esdi run (lockstep)' in out.getvalue()

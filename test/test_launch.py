@@ -178,3 +178,14 @@ def test_ctrl_c_stops_every_node(config_dir, tmp_path):
     assert 'interrupted; all nodes stopped' in err and 'Traceback' not in err
     codes = json.loads((tmp_path / 'run.json').read_text())['exit_codes']
     assert codes == {n: 0 for n in pids}                   # every node stopped on SIGINT, no kill needed
+
+
+@pytest.mark.ros
+def test_killed_launcher_takes_its_nodes_along(config_dir, tmp_path):
+    p, pids = _start_run(config_dir / 'fig4_disk_a1.yaml', tmp_path)
+    p.kill()                                               # SIGKILL: no clean-up code runs in esdi run
+    p.communicate(timeout=30)
+    deadline = time.monotonic() + 30
+    while [n for n, pid in pids.items() if _alive(pid)] and time.monotonic() < deadline:
+        time.sleep(0.2)
+    assert not [n for n, pid in pids.items() if _alive(pid)]

@@ -179,3 +179,12 @@ def test_section_that_misses_a_namespaced_node_is_reported(config_dir, tmp_path)
     assert p.returncode == 0
     assert (f"section 'sensor' of {config_dir / 'fig4_disk_a1.yaml'} does not apply to /robot1/sensor (rcl reads "
             "it as '/sensor'): its parameters keep their defaults") in err.read_text()
+
+
+def test_plant_alone_stops_after_start_timeout_naming_the_missing_nodes():
+    rc, out, err = run_node('plant', '-p', 'start_timeout:=2.0', '-p', 'wait_for:=[sensor, controller]')
+    assert rc == 1 and 'Traceback' not in err
+    line = [x for x in err.splitlines() if ': error: ' in x]
+    assert line == ["plant: error: the graph is not up and matched after start_timeout = 2 s: no readiness report "
+                    "from node 'sensor' (it is not in the graph: not started, or not discovered); no readiness "
+                    "report from node 'controller' (it is not in the graph: not started, or not discovered)"]
