@@ -4,7 +4,8 @@
    and of a bare ring of four rclpy processes that only forward a std_msgs/Float64 as
    raw bytes (the transport's own limit here), measured alternately in one run, and the
    ratio of the medians;
-2. realtime at 200 Hz: achieved rate, timer jitter, late steps and missed slots, force age.
+2. realtime at 200 Hz: achieved rate, timer jitter, late steps and missed slots, force age,
+   next to a bare 200 Hz timer in one process (how late this machine lets a timer be).
 
 Both use the nodes' executor (EventsExecutor; ESDI_EXECUTOR=single for the
 SingleThreadedExecutor) and QoS (esdi_ros.nodes.common.data_qos).  Rates count from
@@ -69,6 +70,46 @@ def ring_node(role: int, steps: int) -> int:
     return 0
 
 
+def timer_node(seconds: float) -> int:
+    """A bare 200 Hz timer on the nodes' executor in one process: how often this machine
+    lets a tick come late (> half a period after its slot) or skips it."""
+    import json
+
+    import numpy as np
+    import rclpy
+
+    from esdi_ros.nodes import common
+    period = 0.005
+    signal.signal(signal.SIGINT, common._quiet_sigint)
+    rclpy.init()
+    node = rclpy.create_node('timer')
+    ticks = []
+
+    def tick():
+        now = time.monotonic()
+        ticks.append((now, now + timer.time_until_next_call() * 1e-9 - period))   # (when, slot time)
+
+    t0 = time.monotonic()
+    timer = node.create_timer(period, tick, clock=common.steady_clock())
+    common.spin(node, lambda: len(ticks) >= seconds / period)
+    node.destroy_node()
+    rclpy.try_shutdown()
+    a = np.array(ticks)
+    lag = a[:, 0] - a[:, 1]
+    slots = int(round((a[-1, 1] - t0) / period))
+    late, missed = int(np.sum(lag > period / 2)), max(slots - len(a), 0)
+    print(json.dumps({'late': late, 'missed': missed, 'slots': slots, 'fraction': (late + missed) / slots,
+                      'max_lag_ms': float(lag.max() * 1e3)}))
+    return 0
+
+
+def bare_timer(seconds: float) -> dict:
+    import json
+    out = subprocess.run([sys.executable, __file__, '--timer-node', str(seconds)], capture_output=True, text=True,
+                         timeout=seconds + 60, env=dict(os.environ, PYTHONPATH=str(ROOT)))
+    return json.loads(out.stdout.strip().splitlines()[-1])
+
+
 def bare_ring(steps: int, domain: int) -> float:
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST',
                PYTHONPATH=str(ROOT))
@@ -102,9 +143,12 @@ def main(argv=None) -> int:
     ap.add_argument('--realtime', type=float, default=10.0, metavar='SECONDS',
                     help='simulated (= wall) seconds of the realtime run at 200 Hz (default 10; 0: skip)')
     ap.add_argument('--ring-node', nargs=2, type=int, help=argparse.SUPPRESS)
+    ap.add_argument('--timer-node', type=float, help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
     if args.ring_node:
         return ring_node(*args.ring_node)
+    if args.timer_node:
+        return timer_node(args.timer_node)
 
     from esdi_ros import launch
     from esdi_ros.core import scenario
@@ -124,6 +168,10 @@ def main(argv=None) -> int:
     print(f'lockstep: graph {g:.1f} steps/s, bare ring {ring:.1f} steps/s, ratio {g / ring:.2f} '
           f'(goal >= 0.50; medians of {args.repeat}, {args.steps} steps each)')
     if args.realtime > 0:
+        b = bare_timer(args.realtime)
+        print(f"bare 200 Hz timer (one process, no messages): {b['late']} late + {b['missed']} skipped of "
+              f"{b['slots']} slots ({100 * b['fraction']:.2f} %), max lag {b['max_lag_ms']:.2f} ms: what this "
+              "machine allows now")
         rt = sc.with_values('plant', duration=args.realtime, mode='realtime', real_time_factor=1.0)
         s = graph(rt, domain_id=domain)
         print(f"realtime: {s['achieved_rate_hz']:.2f} of {s['target_rate_hz']:g} Hz over {s['wall_s']:.2f} s, "
