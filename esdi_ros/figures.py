@@ -49,7 +49,7 @@ def _period_mean(tr, sc, periods=1):
     return float(tr.theta_hat[-n:].mean())
 
 
-def _psi_bar_1d(sc, a, theta):
+def psi_bar_1d_closed(sc, a, theta):
     """psi_bar_a(theta) in closed form (eq. 19 corrected) for the scenario's polynomial."""
     return P.polyval(theta, averaging.psi_bar_polynomial(sc.field().coefficients, a))
 
@@ -59,6 +59,65 @@ def _maximizers(sc, a):
     r = P.polyroots(P.polyder(c))
     r = np.sort(r[np.abs(r.imag) < 1e-9].real)
     return r[P.polyval(r, P.polyder(c, 2)) < 0]
+
+
+def plot_stride(n: int) -> int:
+    """Plot every stride-th sample: at most ~4000 points per curve."""
+    return max(1, n // 4000)
+
+
+def psi_bar_panel(ax, sc, a, th, mean, theta, ylim=None, title=None):
+    """Fig. 2's upper panel on ``ax``: psi (eq. 18, dashed) and psi_bar_a (eq. 19 corrected)
+    over the grid ``theta`` (1-D array), the trajectory of theta_hat ``th`` (N,) drawn on
+    psi_bar_a, theta_hat(0), the period mean ``mean`` and the maxima of psi_bar_a (dotted).
+    Returns the maxima (sorted)."""
+    stride = plot_stride(len(th))
+    maxima = _maximizers(sc, a)
+    ax.plot(theta, sc.field().psi(theta[:, None]), color='0.6', ls='--', lw=1.2, label=r'$\psi$ (eq. 18)')
+    ax.plot(theta, psi_bar_1d_closed(sc, a, theta), color=BLUE, lw=2.2,
+            label=rf'$\bar\psi_{{{a:.4g}}}$ (eq. 19, corrected)')
+    ax.plot(th[::stride], psi_bar_1d_closed(sc, a, th[::stride]), color=GREEN, lw=3.5, alpha=0.8,
+            label=r'trajectory of $\hat\theta$ on $\bar\psi_a$')
+    ax.plot(th[0], psi_bar_1d_closed(sc, a, th[0]), 'o', color=GREEN, mec='black', ms=8,
+            label=rf'$\hat\theta(0) = {th[0]:g}$')
+    ax.plot(mean, psi_bar_1d_closed(sc, a, mean), 'X', color=GREEN, mec='black', ms=10,
+            label=rf'mean of $\hat\theta$, last period: {mean:.3f}')
+    for m in maxima:
+        ax.axvline(m, color=BLUE, lw=0.8, ls=':')
+    if title is None:
+        title = rf'$a = {a:.4g}$: maxima of $\bar\psi_{{{a:.4g}}}$ at ' + ', '.join(f'{m:.3f}' for m in maxima)
+    ax.set(title=title, xlabel=r'$\theta$', ylabel='steady-state output', xlim=(theta[0], theta[-1]), ylim=ylim)
+    ax.grid(alpha=0.3)
+    ax.legend(loc='lower center', fontsize=8.5)
+    return maxima
+
+
+def theta_hat_panel(ax, t, th, maxima):
+    """Fig. 2's lower panel on ``ax``: theta_hat(t) with the maxima of psi_bar_a (dotted)."""
+    stride = plot_stride(len(t))
+    ax.plot(t[::stride], th[::stride], color=GREEN, lw=1.2, label=r'$\hat\theta(t)$')
+    for m in maxima:
+        ax.axhline(m, color=BLUE, lw=0.8, ls=':')
+    ax.set(xlabel='t [s]', ylabel=r'$\hat\theta$', xlim=(0, t[-1]))
+    ax.grid(alpha=0.3)
+
+
+def amplitude_map_panel(fig, ax, sc, th, a, theta, amps, vmin=None, levels=14):
+    """Fig. 3's left panel on ``ax``: psi_bar_a(theta) over the grid ``theta`` x ``amps`` as a
+    heat map (colour bar on ``fig``), the maxima of psi_bar_a in theta for each a, and the
+    trajectory (theta_hat(t), a(t)) of ``th``, ``a`` (N,)."""
+    stride = plot_stride(len(th))
+    vals = np.array([psi_bar_1d_closed(sc, s, theta) for s in amps])
+    im = ax.pcolormesh(theta, amps, vals, cmap='Blues', shading='gouraud', vmin=vmin, rasterized=True)
+    ax.contour(theta, amps, vals, levels=levels, colors='white', linewidths=0.4)
+    fig.colorbar(im, ax=ax, label=r'$\bar\psi_a(\theta)$ (eq. 19, corrected)')
+    ridge = [(m, s) for s in amps[amps > 0] for m in _maximizers(sc, s)]
+    ax.plot(*np.array(ridge).T, '.', color='#b2182b', ms=1.5, label=r'maxima of $\bar\psi_a$ in $\theta$')
+    ax.plot(th[::stride], a[::stride], color=GREEN, lw=2.2, label=r'$(\hat\theta(t), a(t))$')
+    ax.plot(th[0], a[0], 'o', color=GREEN, mec='black', ms=8)
+    ax.set(xlabel=r'$\theta$', ylabel='dither amplitude $a$', title=r'$\bar\psi_a$ and the trajectory, '
+           r"$a' = -\epsilon^2 a$, " + f'$a(0) = {a[0]:g}$')
+    ax.legend(loc='lower left', fontsize=8.5)
 
 
 def _load(name, config_dir):
@@ -76,35 +135,12 @@ def figure2(out: pathlib.Path, config_dir=CONFIG, dpi: int = 120) -> dict:
         sc = _load(name, config_dir)
         tr = sim.run_digital(sc)
         th, t = tr.theta_hat, tr.t
-        stride = max(1, len(t) // 4000)
         mean = _period_mean(tr, sc)
         maxima = _maximizers(sc, a)
         numbers[a] = {'theta_hat_last_period_mean': mean, 'psi_bar_maximizers': maxima.tolist(),
                       'duration_s': float(t[-1] + sc.h)}
-        ax = fig.add_subplot(grid[0, j])
-        ax.plot(theta, sc.field().psi(theta[:, None]), color='0.6', ls='--', lw=1.2,
-                label=r'$\psi$ (eq. 18)')
-        ax.plot(theta, _psi_bar_1d(sc, a, theta), color=BLUE, lw=2.2,
-                label=rf'$\bar\psi_{{{a:g}}}$ (eq. 19, corrected)')
-        ax.plot(th[::stride], _psi_bar_1d(sc, a, th[::stride]), color=GREEN, lw=3.5, alpha=0.8,
-                label=r'trajectory of $\hat\theta$ on $\bar\psi_a$')
-        ax.plot(th[0], _psi_bar_1d(sc, a, th[0]), 'o', color=GREEN, mec='black', ms=8,
-                label=rf'$\hat\theta(0) = {th[0]:g}$')
-        ax.plot(mean, _psi_bar_1d(sc, a, mean), 'X', color=GREEN, mec='black', ms=10,
-                label=rf'mean of $\hat\theta$, last period: {mean:.3f}')
-        for m in maxima:
-            ax.axvline(m, color=BLUE, lw=0.8, ls=':')
-        ax.set(title=rf'$a = {a:g}$: maxima of $\bar\psi_{{{a:g}}}$ at '
-               + ', '.join(f'{m:.3f}' for m in maxima),
-               xlabel=r'$\theta$', ylabel='steady-state output', xlim=(theta[0], theta[-1]), ylim=(8.6, 10.8))
-        ax.grid(alpha=0.3)
-        ax.legend(loc='lower center', fontsize=8.5)
-        ax2 = fig.add_subplot(grid[1, j])
-        ax2.plot(t[::stride], th[::stride], color=GREEN, lw=1.2, label=r'$\hat\theta(t)$')
-        for m in maxima:
-            ax2.axhline(m, color=BLUE, lw=0.8, ls=':')
-        ax2.set(xlabel='t [s]', ylabel=r'$\hat\theta$', xlim=(0, t[-1]))
-        ax2.grid(alpha=0.3)
+        psi_bar_panel(fig.add_subplot(grid[0, j]), sc, a, th, mean, theta, ylim=(8.6, 10.8))
+        theta_hat_panel(fig.add_subplot(grid[1, j]), t, th, maxima)
     fig.suptitle(r'Fig. 2: classical extremum seeking, eqs. (6), (7), (17); $\epsilon = 0.01$, '
                  r'$\omega_h = \omega_l = k = 0.01$; dotted: maxima of $\bar\psi_a$', fontsize=11)
     numbers['file'] = _save(fig, out, dpi)
@@ -117,23 +153,11 @@ def figure3(out: pathlib.Path, config_dir=CONFIG, dpi: int = 120) -> dict:
     sc = _load(FIG3, config_dir)
     tr = sim.run_digital(sc)
     th, a, t = tr.theta_hat, tr.a, tr.t
-    stride = max(1, len(t) // 4000)
+    stride = plot_stride(len(t))
     mean = _period_mean(tr, sc)
     fig = _figure((11, 4.8))
-    ax = fig.add_subplot(1, 2, 1)
-    theta = np.linspace(-1.4, 1.5, 300)
-    amps = np.linspace(0.0, 1.05, 220)
-    vals = np.array([_psi_bar_1d(sc, s, theta) for s in amps])
-    im = ax.pcolormesh(theta, amps, vals, cmap='Blues', shading='gouraud', vmin=8.5, rasterized=True)
-    ax.contour(theta, amps, vals, levels=np.arange(9.0, 10.8, 0.1), colors='white', linewidths=0.4)
-    fig.colorbar(im, ax=ax, label=r'$\bar\psi_a(\theta)$ (eq. 19, corrected)')
-    ridge = [(m, s) for s in amps[1:] for m in _maximizers(sc, s)]
-    ax.plot(*np.array(ridge).T, '.', color='#b2182b', ms=1.5, label=r'maxima of $\bar\psi_a$ in $\theta$')
-    ax.plot(th[::stride], a[::stride], color=GREEN, lw=2.2, label=r'$(\hat\theta(t), a(t))$')
-    ax.plot(th[0], a[0], 'o', color=GREEN, mec='black', ms=8)
-    ax.set(xlabel=r'$\theta$', ylabel='dither amplitude $a$', title=r'$\bar\psi_a$ and the trajectory, '
-           r"$a' = -\epsilon^2 a$, $a(0) = 1$")
-    ax.legend(loc='lower left', fontsize=8.5)
+    amplitude_map_panel(fig, fig.add_subplot(1, 2, 1), sc, th, a, np.linspace(-1.4, 1.5, 300),
+                        np.linspace(0.0, 1.05, 220), vmin=8.5, levels=np.arange(9.0, 10.8, 0.1))
     ax2 = fig.add_subplot(1, 2, 2)
     ax2.plot(t[::stride], th[::stride], color=GREEN, lw=1.2, label=r'$\hat\theta(t)$')
     ax2.axhline(1.0, color='0.3', ls='--', lw=0.9, label=r'global maximizer of $\psi$, $\theta = 1$')

@@ -1,6 +1,9 @@
 """``esdi check BAG``: where a recorded run ended, whether it converged, whether the
 recording is whole, and (with --scenario / --resimulate) whether it matches an offline
-re-simulation.  Exit code 0: every check passed, 1: a check failed, 2: bad input."""
+re-simulation.  Either graph: source seeking (orbit centre, psi_bar_M) or classical ES
+(mean of theta_hat over the last dither period, psi_bar_a of the final amplitude; see
+:mod:`esdi_ros.core.checks`).  Exit code 0: every check passed, 1: a check failed, 2:
+bad input."""
 from __future__ import annotations
 
 import json
@@ -8,9 +11,10 @@ import json
 from ..core import checks
 
 NAME = 'check'
-HELP = ('check a recorded run (bag): final orbit centre and radius, distance to the global maximum of '
-        'psi and to the nearest local maximum of psi_bar_M, convergence, message gaps and duplicates, '
-        'optionally the deviation from an offline re-simulation; exit code 0 = passed, 1 = failed')
+HELP = ('check a recorded run (bag): final orbit centre and radius (classical ES: mean of theta_hat over the '
+        'last dither period), distance to the global maximum of psi and to the nearest local maximum of '
+        'psi_bar_M (psi_bar_a), convergence, message gaps and duplicates, optionally the deviation from an '
+        'offline re-simulation; exit code 0 = passed, 1 = failed')
 
 
 def add_arguments(p):
@@ -19,20 +23,24 @@ def add_arguments(p):
     res = p.add_mutually_exclusive_group()
     res.add_argument('--scenario', metavar='FILE',
                      help='re-simulate this scenario offline and report the largest deviation from the '
-                          'recorded positions (also used as the run\'s scenario if the bag stores none)')
+                          'recorded positions (classical ES: theta_hat and state x; also used as the run\'s '
+                          'scenario if the bag stores none)')
     res.add_argument('--resimulate', action='store_true',
                      help='re-simulate the scenario stored in the bag')
     p.add_argument('--set', dest='sets', action='append', default=[], metavar='NODE.PARAM=VALUE',
                    help='override a parameter of the --scenario file (repeatable)')
-    p.add_argument('--tolerance', type=float, default=checks.TOLERANCE, metavar='METRES',
-                   help='converged = orbit centre within this distance of the global maximum of psi; '
-                        f'also the "within the final centre" radius (default {checks.TOLERANCE:g} m)')
-    p.add_argument('--match-tolerance', type=float, default=checks.MATCH_TOLERANCE, metavar='METRES',
-                   help='largest allowed |q_bag - q_simulated| for the re-simulation check '
-                        f'(default {checks.MATCH_TOLERANCE:g} m)')
+    p.add_argument('--tolerance', type=float, default=None, metavar='X',
+                   help='source seeking: converged = orbit centre within this distance of the global maximum of '
+                        f'psi (default {checks.TOLERANCE:g} m); classical ES: converged = mean of theta_hat within '
+                        'this distance of the global maximizer of psi_bar_a, a the final amplitude (default '
+                        f'{checks.ES_TOLERANCE:g}); also the "within the final centre / mean" radius')
+    p.add_argument('--match-tolerance', type=float, default=checks.MATCH_TOLERANCE, metavar='X',
+                   help='largest allowed |q_bag - q_simulated| (classical ES: |theta_hat_bag - theta_hat_sim| and '
+                        f'|x_bag - x_sim|) for the re-simulation check (default {checks.MATCH_TOLERANCE:g})')
     p.add_argument('--expect', choices=checks.EXPECT, default='converged',
                    help='the outcome that passes: converged (default), trapped (ends near a local '
-                        'maximum of psi_bar_M that is not the global maximum of psi) or any')
+                        'maximum of psi_bar_M / psi_bar_a that is not the global one: source seeking, not the '
+                        'global maximum of psi; classical ES, not the global maximizer of psi_bar_a) or any')
     p.add_argument('--namespace', default=None, help="the graph's namespace in the bag (default: the only one)")
 
 
@@ -65,12 +73,18 @@ def _xy(p):
     return f'({p[0]:.6g}, {p[1]:.6g})'
 
 
-def summary(r: dict) -> str:
-    """The report as text (what esdi run prints at the end)."""
+def _head(r: dict) -> list:
     state = 'complete' if r['complete'] else 'NOT FINISHED (read what a crash left)'
     lines = [f"{r['bag']}: {r['mode']} run of {r['scenario']}, {r['samples']} samples, "
              f"{r['duration_s']:g} s ({state})"]
-    lines += [f'  note: {n}' for n in r['notes']]
+    return lines + [f'  note: {n}' for n in r['notes']]
+
+
+def summary(r: dict) -> str:
+    """The report as text (what esdi run prints at the end)."""
+    if r.get('graph') == 'classical_es':
+        return es_summary(r)
+    lines = _head(r)
     lines.append(f"  orbit centre     {_xy(r['centre'])} m  (mean over the last {r['periods']} dither periods, "
                  f"t = {r['window_s'][0]:.4g} .. {r['window_s'][1]:.4g} s)")
     lines.append(f"  orbit radius     {r['radius']:.6g} m")
@@ -80,13 +94,58 @@ def summary(r: dict) -> str:
     lines.append(f"  nearest local maximum of psi_bar_M {_xy(r['local_maximum_psi_bar'])} ({which}){found}: "
                  f"distance {r['distance_to_local_maximum']:.6g} m")
     tol = r['tolerance_m']
-    verdict = 'yes' if r['converged'] else 'no'
-    lines.append(f"  converged to the global maximum: {verdict} (tolerance {tol:g} m)")
+    lines += _convergence(r, 'the global maximum', f'{tol:g} m', 'q', 'centre', '.4g')
+    if 'resimulation' in r:
+        s = r['resimulation']
+        lines.append(f"  re-simulation of {s['scenario']}: max |q_bag - q_sim| = {s['max_deviation_m']:.3g} m "
+                     f"at t = {s['at_s']:.4g} s (tolerance {s['tolerance_m']:g} m)")
+    return '\n'.join(lines + _tail(r))
+
+
+def es_summary(r: dict) -> str:
+    """A classical-ES report as text."""
+    lines = _head(r)
+    over = (f"the last {r['periods']} dither period{'s' if r['periods'] > 1 else ''}" if r['periods']
+            else 'the whole run')
+    lines.append(f"  theta_hat        mean {r['theta_hat_mean']:.6g} over {over} "
+                 f"(t = {r['window_s'][0]:.6g} .. {r['window_s'][1]:.6g} s), "
+                 f"range {r['theta_hat_range'][0]:.4g} .. {r['theta_hat_range'][1]:.4g}, final {r['theta_hat_final']:.6g}")
+    decay = ' (shrinking: a\' = -eps^2 a)' if r['amplitude_decay'] else ''
+    lines.append(f"  amplitude        a = {r['amplitude_final']:.6g} at the end{decay}")
+    lines.append(f"  global maximizer of psi {r['psi_maximizer']:.6g}: distance {r['distance_to_psi_maximizer']:.6g}")
+    maxima = ', '.join(f'{m:.6g}' for m in r['psi_bar_maxima']) or 'none'
+    a3 = 'holds' if r['assumption_3_holds'] else 'does not hold'
+    if r['psi_bar_maximizer'] is not None:
+        lines.append(f"  global maximizer of psi_bar_a {r['psi_bar_maximizer']:.6g}: distance "
+                     f"{r['distance_to_psi_bar_maximizer']:.6g}  (maxima of psi_bar_a: {maxima}; Assumption 3 {a3})")
+    if r['local_maximum_found']:
+        which = 'the global one' if r['local_maximum_is_global'] else 'not the global one'
+        lines.append(f"  local maximizer of psi_bar_a uphill of the mean {r['local_maximum_psi_bar']:.6g} ({which}): "
+                     f"distance {r['distance_to_local_maximum']:.6g}")
+    lines += _convergence(r, 'the global maximizer of psi_bar_a', f"{r['tolerance']:g}", 'theta_hat', 'mean', '.6g')
+    if 'resimulation' in r:
+        s = r['resimulation']
+        dev = {k: 'n/a' if s[f'max_deviation_{k}'] is None else f"{s[f'max_deviation_{k}']:.3g}"
+               for k in ('theta_hat', 'state')}
+        lines.append(f"  re-simulation of {s['scenario']}: max |theta_hat_bag - theta_hat_sim| = "
+                     f"{dev['theta_hat']}, max |x_bag - x_sim| = {dev['state']} (tolerance {s['tolerance']:g})")
+    return '\n'.join(lines + _tail(r))
+
+
+def _convergence(r: dict, target: str, tol: str, what: str, final: str, fmt: str) -> list:
+    """The "converged" and "first within" lines of a report."""
+    lines = [f"  converged to {target}: {'yes' if r['converged'] else 'no'} (tolerance {tol})"]
     if r['first_within_tolerance_s'] is not None:
-        stay = (f", stays within from t = {r['settled_within_tolerance_s']:.4g} s"
+        stay = (f", stays within from t = {r['settled_within_tolerance_s']:{fmt}} s"
                 if r['settled_within_tolerance_s'] is not None else ', but is outside again at the end')
-        lines.append(f"  one-period mean of q first within {tol:g} m of the final centre at "
-                     f"t = {r['first_within_tolerance_s']:.4g} s{stay}")
+        lines.append(f"  one-period mean of {what} first within {tol} of the final {final} at "
+                     f"t = {r['first_within_tolerance_s']:{fmt}} s{stay}")
+    return lines
+
+
+def _tail(r: dict) -> list:
+    """The message counts and the verdict lines of a report (either graph)."""
+    lines = []
     msgs = r['messages']
     bad = {k: v for k, v in msgs.items() if not v['ok']}
     counts = sorted({v['count'] for v in msgs.values()})
@@ -111,10 +170,6 @@ def summary(r: dict) -> str:
             lines.append(f"    {v['topic']}: " + '; '.join(what))
     if r['message_count_spread'] > 1:
         lines.append(f"    message counts differ by {r['message_count_spread']} between topics")
-    if 'resimulation' in r:
-        s = r['resimulation']
-        lines.append(f"  re-simulation of {s['scenario']}: max |q_bag - q_sim| = {s['max_deviation_m']:.3g} m "
-                     f"at t = {s['at_s']:.4g} s (tolerance {s['tolerance_m']:g} m)")
     failed = [k for k, ok in r['checks'].items() if not ok]
     if failed:
         expl = {'messages': 'messages', 'outcome': f"outcome (expected {r['expect']})",
@@ -122,4 +177,4 @@ def summary(r: dict) -> str:
         lines.append('FAILED: ' + ', '.join(expl[k] for k in failed))
     else:
         lines.append('PASSED: ' + ', '.join(r['checks']))
-    return '\n'.join(lines)
+    return lines

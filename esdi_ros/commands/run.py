@@ -49,9 +49,9 @@ def run(args, extra=()) -> int:
         from .bag import recorder_node
         rec = recorder_node(args.bag)
         if getattr(args, 'field_map', False):
-            from ..core.params import NODE_SPECS
+            from ..core.bag import graph_topics
             from ..nodes.field_map import TOPICS
-            default = next(s.default for s in NODE_SPECS['recorder'] if s.name == 'topics')
+            default = list(graph_topics(sc.graph))
             rec.params = {**(rec.params or {}), 'topics': [*(rec.params or {}).get('topics', default), *TOPICS]}
         extra = [*extra, rec]
     g = launch.Graph(sc, extra, run_dir=args.run_dir, domain_id=args.domain_id, discovery=args.discovery_range,

@@ -928,17 +928,53 @@ __all__ = ['BagError', 'BagExistsError', 'BagWriteError', 'BagMessage', 'BagRead
 
 # --- the node graph's bags ---------------------------------------------------------------
 
-#: the topics of the source-seeking graph (issue 3), relative names as the nodes use
-#: them, with their types and the Trajectory array each carries (None: /clock)
-GRAPH_TOPICS = {
-    '/clock': (cdr.CLOCK, None),
-    'position': (cdr.POINT_STAMPED, 'q'),
-    'velocity': (cdr.VECTOR3_STAMPED, 'v'),
-    'signal': (cdr.FLOAT64, 'y'),
-    'eta': (cdr.FLOAT64, 'eta'),
-    'signal_hp': (cdr.FLOAT64, 'y_hp'),
-    'force': (cdr.VECTOR3_STAMPED, 'f'),
+#: THE table of the graphs' topics: per graph (the scenario's ``esdi.graph``), the topics a
+#: lockstep run publishes once per sample k (and /clock once more, t_N), relative names as
+#: the nodes use them, in the order a step publishes them, with their types and the
+#: :class:`~esdi_ros.core.simulate.Trajectory` array each carries (None: /clock).  The
+#: recorder's default topics, :func:`write_trajectory`, :func:`read_run` and the checks
+#: use it.
+#:
+#: * source_seeking (issue 3): plant, sensor, highpass, controller;
+#: * classical_es (Section 3, issue 5): siso_plant (``state`` x_k, frame world, z = 0,
+#:   ``signal`` y_k), highpass, es_controller (``theta`` theta_hat_k + a_k sin(eps t_k),
+#:   ``theta_hat``, ``amplitude`` a_k).
+TOPICS = {
+    'source_seeking': {
+        '/clock': (cdr.CLOCK, None),
+        'position': (cdr.POINT_STAMPED, 'q'),
+        'velocity': (cdr.VECTOR3_STAMPED, 'v'),
+        'signal': (cdr.FLOAT64, 'y'),
+        'eta': (cdr.FLOAT64, 'eta'),
+        'signal_hp': (cdr.FLOAT64, 'y_hp'),
+        'force': (cdr.VECTOR3_STAMPED, 'f'),
+    },
+    'classical_es': {
+        '/clock': (cdr.CLOCK, None),
+        'state': (cdr.POINT_STAMPED, 'x'),
+        'signal': (cdr.FLOAT64, 'y'),
+        'eta': (cdr.FLOAT64, 'eta'),
+        'signal_hp': (cdr.FLOAT64, 'y_hp'),
+        'theta': (cdr.FLOAT64, 'theta'),
+        'theta_hat': (cdr.FLOAT64, 'theta_hat'),
+        'amplitude': (cdr.FLOAT64, 'a'),
+    },
 }
+#: per graph, the stamped topic that names the graph's namespace in a bag and whose
+#: samples are the run's (the plant's state)
+STATE_TOPIC = {'source_seeking': 'position', 'classical_es': 'state'}
+#: the source-seeking graph's topics (kept for the callers from before issue 5)
+GRAPH_TOPICS = TOPICS['source_seeking']
+
+
+def graph_topics(graph: str = 'source_seeking') -> dict:
+    """The topics of ``graph`` (:data:`TOPICS`): {relative name: (type, Trajectory key)}."""
+    try:
+        return TOPICS[graph]
+    except KeyError:
+        raise BagError(f'graph {graph!r}: expected one of {", ".join(TOPICS)}') from None
+
+
 FRAME_ID = 'world'
 
 
@@ -980,20 +1016,19 @@ def load_scenario_yaml(text: str, source: str):
 
 
 def write_trajectory(path, traj, namespace: str = '/', qos: dict | None = None, **kw) -> dict:
-    """Write a source-seeking :class:`~esdi_ros.core.simulate.Trajectory` as the bag a
-    lockstep run of the node graph records: the topics of :data:`GRAPH_TOPICS`, one
-    message each per sample k with stamp and log time t_k, in the order the graph
-    publishes them within a step, and a last /clock t_N (the plant publishes it when the
-    run is complete); the scenario attached.  ``qos`` maps relative topic
-    names to offered QoS profile lists (default: :func:`graph_qos`); ``kw`` go to
-    :class:`BagWriter`."""
+    """Write a :class:`~esdi_ros.core.simulate.Trajectory` (digital model, either graph)
+    as the bag a lockstep run of its node graph records: the topics of
+    :data:`TOPICS` [graph], one message each per sample k with stamp and log time t_k,
+    in the order the graph publishes them within a step, and a last /clock t_N (the
+    plant publishes it when the run is complete); the scenario attached.  ``qos`` maps
+    relative topic names to offered QoS profile lists (default: :func:`graph_qos`);
+    ``kw`` go to :class:`BagWriter`."""
     sc = traj.scenario
-    if sc.graph != 'source_seeking':
-        raise BagError(f'{sc.source}: bags are written for the source_seeking graph, not {sc.graph}')
-    qos = graph_qos() if qos is None else qos
+    topics = graph_topics(sc.graph)
+    qos = graph_qos(sc.graph) if qos is None else qos
     att = {SCENARIO_ATTACHMENT: ('application/yaml', scenario_yaml(sc).encode('utf-8'))}
     encoders = []
-    for rel, (type_name, key) in GRAPH_TOPICS.items():
+    for rel, (type_name, key) in topics.items():
         if type_name == cdr.CLOCK:
             def enc(k, t):
                 return cdr.encode_clock(t)
@@ -1017,9 +1052,9 @@ def write_trajectory(path, traj, namespace: str = '/', qos: dict | None = None, 
     return w.metadata()
 
 
-def graph_qos() -> dict:
+def graph_qos(graph: str = 'source_seeking') -> dict:
     """The QoS profiles the graph's publishers offer, as discovery reports them."""
-    return {rel: (QosProfile(),) for rel in GRAPH_TOPICS}
+    return {rel: (QosProfile(),) for rel in graph_topics(graph)}
 
 
 @dataclass
@@ -1046,36 +1081,56 @@ class Series:
 @dataclass
 class Run:
     """A recorded run: the series of each graph topic (keyed by relative name), the
-    bag's scenario (or None) and the reader (for counts and notes)."""
+    bag's scenario (or None), the reader (for counts and notes), the namespace and the
+    graph (:data:`TOPICS`)."""
 
     path: str
     series: dict
     scenario: object
     reader: BagReader
     namespace: str
+    graph: str = 'source_seeking'
 
     def __getitem__(self, rel):
         return self.series[rel]
 
+    @property
+    def topics(self) -> dict:
+        """The graph's topics (:func:`graph_topics`)."""
+        return graph_topics(self.graph)
 
-def _namespace_of(topics, namespace):
+
+def _namespace_of(topics, graph, namespace):
     if namespace is not None:
         return namespace
-    cands = sorted(n[:-len('/position')] or '/' for n in topics if n.endswith('/position'))
+    state = STATE_TOPIC[graph]
+    cands = sorted(n[:-len(state) - 1] or '/' for n in topics if n.endswith('/' + state))
     if len(cands) == 1:
         return cands[0]
     if not cands:
-        raise BagError('no position topic in the bag (topics: ' + ', '.join(sorted(topics)) + ')')
-    raise BagError(f'position topics in several namespaces ({", ".join(cands)}): choose one with --namespace')
+        raise BagError(f'no {state} topic in the bag (topics: ' + ', '.join(sorted(topics)) + ')')
+    raise BagError(f'{state} topics in several namespaces ({", ".join(cands)}): choose one with --namespace')
+
+
+def _graph_of(topics, sc) -> str:
+    """The graph of a bag: its scenario's, else the one whose state topic it has."""
+    if sc is not None:
+        return sc.graph
+    found = [g for g, rel in STATE_TOPIC.items() if any(n.endswith('/' + rel) for n in topics)]
+    return found[0] if len(found) == 1 else 'source_seeking'
 
 
 def read_run(path, namespace: str | None = None) -> Run:
-    """Decode the graph topics of a bag into arrays (:class:`Series`)."""
+    """Decode the graph topics of a bag into arrays (:class:`Series`); the graph is the
+    stored scenario's (or, without one, the one whose state topic the bag has)."""
     import numpy as np
     r = BagReader(path)
-    ns = _namespace_of(r.topics, namespace)
+    text = r.scenario_yaml
+    sc = load_scenario_yaml(text, f'{path}:{SCENARIO_ATTACHMENT}') if text is not None else None
+    graph = _graph_of(r.topics, sc)
+    ns = _namespace_of(r.topics, graph, namespace)
     series = {}
-    for rel, (type_name, _) in GRAPH_TOPICS.items():
+    for rel, (type_name, _) in graph_topics(graph).items():
         name = resolve_topic(rel, ns)
         info = r.topics.get(name)
         if info is None:
@@ -1086,6 +1141,4 @@ def read_run(path, namespace: str | None = None) -> Run:
         log = np.array([m[LOG] for m in msgs], dtype=np.int64)
         stamp, vals = cdr.decode_arrays(type_name, [m[DATA] for m in msgs])
         series[rel] = Series(name, type_name, log, stamp, vals)
-    text = r.scenario_yaml
-    sc = load_scenario_yaml(text, f'{path}:{SCENARIO_ATTACHMENT}') if text is not None else None
-    return Run(str(path), series, sc, r, ns)
+    return Run(str(path), series, sc, r, ns, graph)

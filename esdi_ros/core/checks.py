@@ -1,6 +1,7 @@
-"""Checks of a recorded source-seeking run (a bag, see :mod:`esdi_ros.core.bag`).
+"""Checks of a recorded run (a bag, see :mod:`esdi_ros.core.bag`), of either graph.
 
-:func:`check_run` answers, from the bag alone (it carries its scenario):
+:func:`check_run` answers, from the bag alone (it carries its scenario), for the
+source-seeking graph (Section 4):
 
 * where the run ended: the orbit centre and radius over the last whole dither periods
   (:func:`esdi_ros.core.simulate.orbit_summary`), its distance to the global maximizer of
@@ -15,21 +16,49 @@
   also: stamp = log time);
 * optionally, how far the recorded positions are from an offline re-simulation of a
   scenario (:func:`esdi_ros.core.simulate.run_digital`): the largest |q_rec - q_sim|.
+
+For the classical extremum-seeking graph (Section 3, :func:`check_es_run`):
+
+* where theta_hat ended: its mean over the last :data:`ES_PERIODS` whole dither
+  period(s) 2 pi / eps (theta_hat oscillates at the dither frequency; it is still
+  drifting at the end of the shortened runs, so the latest period is the best estimate,
+  as in ``esdi simulate`` and Figs. 2-3) and its RMS deviation from that mean;
+* the final amplitude a (the last ``amplitude`` message: with ``amplitude_decay`` a
+  shrinks as a' = -eps^2 a, and the averaged map that matters at the end is psi_bar_a
+  of the final a), the maximizers of psi_bar_a (eq. 15; for the polynomial psi of
+  eq. 18 the real roots of its closed form, eq. 19 corrected, by
+  :func:`esdi_ros.core.landscape.analyze_1d`), the global maximizer of psi, and the
+  local maximizer of psi_bar_a that the ascent from the mean reaches;
+* converged: the mean lies within ``tolerance`` of the global maximizer of psi_bar_a
+  (the point eq. 16 converges to under Assumption 3); trapped: it does not, but lies
+  within ``tolerance`` of another local maximizer of psi_bar_a;
+* the first time the one-period moving mean of theta_hat came within ``tolerance`` of
+  the final mean, the message counts (as above, for its topics), and optionally the
+  largest deviation of the recorded theta_hat and state x from an offline re-simulation.
 """
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass, field
 
 import numpy as np
 from scipy import optimize
 
-from . import averaging, simulate
-from .bag import GRAPH_TOPICS, Run, step_stamp_ns
+from . import averaging, landscape, simulate
+from .bag import Run, step_stamp_ns
 from .errors import EsdiError
 
 #: default tolerance (m) for "converged" and "within the final centre"; a trapped orbit
 #: of Fig. 4 (a = 1/2) sits ~2.7 m from the source, a converged one (a = 1) ~1e-3 m
 TOLERANCE = 0.5
+#: the classical graph's default tolerance (units of theta) for "converged" / "trapped"
+#: and "within the final mean": the two maximizers of psi_bar_0.4 (-0.4985, 0.9329) are
+#: 1.43 apart, psi's (-0.6, 1) 1.6; the last-period mean of theta_hat ends 0.022 from
+#: -0.4985 (a = 0.4, 2500 s) and 0.0075 from 0.7791 (a = 0.7, 6000 s) at h = 0.4 s, and
+#: oscillates +-0.1 about it at the dither frequency
+ES_TOLERANCE = 0.1
+#: whole dither periods (2 pi / eps = 628 s) the classical check averages theta_hat over
+ES_PERIODS = 1
 #: default tolerance (m) between a lockstep recording and its offline re-simulation:
 #: both compute the same floating-point operations, so they agree to rounding (~1e-13 m)
 MATCH_TOLERANCE = 1e-9
@@ -118,21 +147,88 @@ def moving_centre(q, window: int):
     return (c[window:] - c[:-window]) / window
 
 
-def check_run(run: Run, resim=None, tolerance: float = TOLERANCE, match_tolerance: float = MATCH_TOLERANCE,
-              expect: str = 'converged') -> dict:
-    """The report of a recorded run (module docstring) as a JSON-ready dict; ``passed``
-    and ``checks`` give the verdicts.  ``resim`` is a scenario to re-simulate offline
-    (None: no re-simulation)."""
+def settling(t, x, centre, window: int, tolerance: float) -> tuple:
+    """(first, settled): the first time t_k at which the trailing ``window``-sample mean
+    of x (N, d) (:func:`moving_centre`) lies within ``tolerance`` of ``centre``, and the
+    time from which it stays there (None if never / not at the end)."""
+    if len(x) < window:
+        return None, None
+    within = np.linalg.norm(moving_centre(x, window) - centre, axis=1) <= tolerance
+    tc = t[window - 1:]
+    if not within.any():
+        return None, None
+    outside = np.flatnonzero(~within)
+    settled = float(tc[0]) if outside.size == 0 else (
+        float(tc[outside[-1] + 1]) if outside[-1] + 1 < len(tc) else None)
+    return float(tc[np.argmax(within)]), settled
+
+
+def _outcome(expect: str, converged: bool, d_local: float, tolerance: float) -> bool:
+    """Whether the outcome is the expected one: converged; trapped (not converged, but
+    within ``tolerance`` of a local maximizer of the averaged map); or any."""
+    if expect == 'converged':
+        return converged
+    if expect == 'trapped':
+        return (not converged) and d_local <= tolerance
+    return True
+
+
+def _conclude(report: dict, messages_ok: bool, outcome_ok: bool, resim: dict | None) -> dict:
+    """Add the verdicts (``checks``, ``passed``) and the re-simulation to a report."""
+    checks = {'messages': messages_ok, 'outcome': outcome_ok}
+    if resim is not None:
+        report['resimulation'] = resim
+        checks['resimulation'] = resim['passed']
+    report['checks'] = checks
+    report['passed'] = all(checks.values())
+    return report
+
+
+def default_tolerance(graph: str) -> float:
+    """:data:`TOLERANCE` (m) for source seeking, :data:`ES_TOLERANCE` for classical ES."""
+    return ES_TOLERANCE if graph == 'classical_es' else TOLERANCE
+
+
+def message_checks(run: Run, h: float) -> tuple:
+    """({relative topic: TopicCheck} for every topic of the run's graph, the spread of
+    the counts, whether every topic is whole and the counts differ by at most one (the
+    plant's final /clock t_N))."""
+    topics = {}
+    for rel in run.topics:
+        s = run.series.get(rel)
+        topics[rel] = topic_check(s, h) if s is not None else TopicCheck(rel, 0, None, None)
+    counts = [c.count for c in topics.values()]
+    spread = max(counts) - min(counts)
+    return topics, spread, all(c.ok for c in topics.values()) and spread <= 1
+
+
+def _validated(run: Run, tolerance, match_tolerance, expect):
+    """(scenario, tolerance) of a check's arguments, or CheckError."""
     if expect not in EXPECT:
         raise CheckError(f'--expect {expect!r}: expected one of {", ".join(EXPECT)}')
-    for name, value in (('tolerance', tolerance), ('match tolerance', match_tolerance)):
-        if not (np.isfinite(value) and value > 0):
-            raise CheckError(f'{name} = {value!r}: expected a positive number of metres')
     sc = run.scenario
     if sc is None:
         raise CheckError(f'{run.path}: the bag stores no scenario; pass --scenario FILE')
-    if sc.graph != 'source_seeking':
-        raise CheckError(f'{run.path}: checks are for the source_seeking graph, not {sc.graph}')
+    if sc.graph != run.graph:
+        raise CheckError(f'{run.path}: the scenario {sc.source} runs the {sc.graph} graph, but the bag '
+                         f'holds the {run.graph} graph\'s topics')
+    tolerance = default_tolerance(sc.graph) if tolerance is None else tolerance
+    unit = 'of metres' if sc.graph == 'source_seeking' else '(in units of theta)'
+    for name, value in (('tolerance', tolerance), ('match tolerance', match_tolerance)):
+        if not (np.isfinite(value) and value > 0):
+            raise CheckError(f'{name} = {value!r}: expected a positive number {unit}')
+    return sc, tolerance
+
+
+def check_run(run: Run, resim=None, tolerance: float | None = None, match_tolerance: float = MATCH_TOLERANCE,
+              expect: str = 'converged') -> dict:
+    """The report of a recorded run (module docstring) as a JSON-ready dict; ``passed``
+    and ``checks`` give the verdicts.  ``resim`` is a scenario to re-simulate offline
+    (None: no re-simulation); ``tolerance`` None: :func:`default_tolerance`.  A
+    classical-ES run goes to :func:`check_es_run`."""
+    sc, tolerance = _validated(run, tolerance, match_tolerance, expect)
+    if sc.graph == 'classical_es':
+        return check_es_run(run, resim, tolerance, match_tolerance, expect)
     if 'position' not in run.series or len(run['position']) == 0:
         raise CheckError(f'{run.path}: no position messages')
     h = sc.h
@@ -150,32 +246,10 @@ def check_run(run: Run, resim=None, tolerance: float = TOLERANCE, match_toleranc
     gmax = np.asarray(field_.global_maximizer(), dtype=float)
     converged = bool(orbit.distance <= tolerance)
     d_local = float(np.linalg.norm(orbit.centre - local))
-    window = int(round(period / h))
-    within = first = settled = None
-    if len(q) >= window:
-        mc = moving_centre(q, window)
-        within = np.linalg.norm(mc - orbit.centre, axis=1) <= tolerance
-        tc = t[window - 1:]
-        if within.any():
-            first = float(tc[np.argmax(within)])
-            outside = np.flatnonzero(~within)
-            settled = float(tc[0]) if outside.size == 0 else (
-                float(tc[outside[-1] + 1]) if outside[-1] + 1 < len(tc) else None)
-    topics = {}
-    for rel in GRAPH_TOPICS:
-        s = run.series.get(rel)
-        topics[rel] = topic_check(s, h) if s is not None else TopicCheck(rel, 0, None, None)
-    counts = [c.count for c in topics.values()]
-    spread = max(counts) - min(counts)
-    messages_ok = all(c.ok for c in topics.values()) and spread <= 1
-    if expect == 'converged':
-        outcome_ok = converged
-    elif expect == 'trapped':
-        outcome_ok = (not converged) and d_local <= tolerance
-    else:
-        outcome_ok = True
+    first, settled = settling(t, q, orbit.centre, int(round(period / h)), tolerance)
+    topics, spread, messages_ok = message_checks(run, h)
     report = {
-        'bag': run.path, 'scenario': sc.source, 'mode': sc.node(sc.plant_node)['mode'],
+        'bag': run.path, 'scenario': sc.source, 'graph': sc.graph, 'mode': sc.node(sc.plant_node)['mode'],
         'complete': run.reader.complete, 'notes': list(run.reader.notes),
         'samples': int(len(q)), 'duration_s': float(len(q) * h), 'h_s': h,
         **orbit.as_dict(),
@@ -187,26 +261,36 @@ def check_run(run: Run, resim=None, tolerance: float = TOLERANCE, match_toleranc
         'first_within_tolerance_s': first, 'settled_within_tolerance_s': settled,
         'messages': {rel: c.as_dict() for rel, c in topics.items()}, 'message_count_spread': int(spread),
     }
-    checks = {'messages': messages_ok, 'outcome': outcome_ok}
-    if resim is not None:
-        report['resimulation'] = resimulate(run, resim, match_tolerance)
-        checks['resimulation'] = report['resimulation']['passed']
-    report['checks'] = checks
-    report['passed'] = all(checks.values())
-    return report
+    return _conclude(report, messages_ok, _outcome(expect, converged, d_local, tolerance),
+                     None if resim is None else resimulate(run, resim, match_tolerance))
+
+
+def _sample_indices(run: Run, series, h: float):
+    k = np.rint(np.asarray(series.log_time, dtype=np.int64) / (h * 1e9)).astype(np.int64)
+    if k.size and k.min() < 0:
+        raise CheckError(f'{run.path}: negative sample times')
+    return k
+
+
+def _resimulated(run: Run, sc, n: int):
+    if sc.graph != run.graph:
+        raise CheckError(f'{sc.source}: re-simulation of the {sc.graph} graph, but the bag holds the '
+                         f'{run.graph} graph\'s topics')
+    tr = simulate.run_digital(sc, duration=n * sc.h)
+    if len(tr.t) < n:
+        raise CheckError(f'{sc.source}: re-simulation gave {len(tr.t)} samples, the bag has {n}')
+    return tr
 
 
 def resimulate(run: Run, sc, match_tolerance: float = MATCH_TOLERANCE) -> dict:
     """Run ``sc`` offline for as many samples as the bag's positions and compare:
-    the largest |q_recorded(t_k) - q_simulated(t_k)| over the recorded samples k."""
+    the largest |q_recorded(t_k) - q_simulated(t_k)| over the recorded samples k
+    (classical ES: :func:`resimulate_es`)."""
+    if run.graph == 'classical_es':
+        return resimulate_es(run, sc, match_tolerance)
     pos = run['position']
-    k = np.rint(np.asarray(pos.log_time, dtype=np.int64) / (sc.h * 1e9)).astype(np.int64)
-    if k.min() < 0:
-        raise CheckError(f'{run.path}: negative sample times')
-    n = int(k.max()) + 1
-    tr = simulate.run_digital(sc, duration=n * sc.h)
-    if len(tr.t) < n:
-        raise CheckError(f'{sc.source}: re-simulation gave {len(tr.t)} samples, the bag has {n}')
+    k = _sample_indices(run, pos, sc.h)
+    tr = _resimulated(run, sc, int(k.max()) + 1)
     dev = np.linalg.norm(pos.values[:, :2] - tr.q[k], axis=1)
     i = int(np.argmax(dev))
     return {'scenario': sc.source, 'samples': int(len(k)), 'max_deviation_m': float(dev[i]),
@@ -220,7 +304,10 @@ def compare_runs(a: Run, b: Run, tolerance: float = MATCH_TOLERANCE) -> dict:
     many payloads are byte-identical (CDR padding bytes may differ: rclpy leaves them
     uninitialized).  ``passed``: equal counts and times, values within ``tolerance``."""
     topics = {}
-    for rel in GRAPH_TOPICS:
+    if a.graph != b.graph:
+        return {'a': a.path, 'b': b.path, 'tolerance': tolerance, 'topics': {},
+                'graphs': [a.graph, b.graph], 'passed': False}
+    for rel in a.topics:
         sa, sb = a.series.get(rel), b.series.get(rel)
         if sa is None or sb is None:
             topics[rel] = {'count': [len(sa) if sa else 0, len(sb) if sb else 0], 'passed': sa is None and sb is None}
@@ -238,3 +325,117 @@ def compare_runs(a: Run, b: Run, tolerance: float = MATCH_TOLERANCE) -> dict:
                        'passed': times and stamps and diff <= tolerance}
     return {'a': a.path, 'b': b.path, 'tolerance': tolerance, 'topics': topics,
             'passed': all(t['passed'] for t in topics.values())}
+
+
+# --- classical extremum seeking (Section 3) -----------------------------------------------
+
+def final_amplitude(run: Run, sc) -> float:
+    """The dither amplitude a at the end of the run: the last ``amplitude`` message, or
+    the scenario's constant amplitude if the bag has none (refused with amplitude_decay:
+    a then depends on the run's length)."""
+    s = run.series.get('amplitude')
+    if s is not None and len(s):
+        return float(s.values[-1])
+    c = sc.node('es_controller')
+    if c['amplitude_decay']:
+        raise CheckError(f'{run.path}: no amplitude messages, and es_controller.amplitude_decay = true: '
+                         'the final amplitude is unknown (record the amplitude topic)')
+    return float(c['amplitude'])
+
+
+def ascent_maximizer_1d(land, field, a: float, theta: float):
+    """The local maximizer of psi_bar_a that the ascent theta' = psi_bar_a'(theta) from
+    ``theta`` reaches (the direction of eq. 16): the first maximum of ``land`` (the
+    :func:`~esdi_ros.core.landscape.analyze_1d` of psi_bar_a) uphill of theta, the sign
+    of psi_bar_a'(theta) (:func:`averaging.dpsi_bar_1d`) giving the direction; None if
+    there is none that way."""
+    maxima = np.array(sorted(float(p.q[0]) for p in land.maxima))
+    if maxima.size == 0:
+        return None
+    d = float(averaging.dpsi_bar_1d(field, a, np.array(theta)))
+    if d > 0:
+        ahead = maxima[maxima >= theta]
+        return float(ahead.min()) if ahead.size else None
+    if d < 0:
+        behind = maxima[maxima <= theta]
+        return float(behind.max()) if behind.size else None
+    return float(maxima[np.argmin(np.abs(maxima - theta))])
+
+
+def check_es_run(run: Run, resim=None, tolerance: float = ES_TOLERANCE, match_tolerance: float = MATCH_TOLERANCE,
+                 expect: str = 'converged') -> dict:
+    """The report of a recorded classical-ES run (module docstring), as :func:`check_run`."""
+    sc, tolerance = _validated(run, tolerance, match_tolerance, expect)
+    if 'theta_hat' not in run.series or len(run['theta_hat']) == 0:
+        raise CheckError(f'{run.path}: no theta_hat messages')
+    h, period = sc.h, sc.dither_period()
+    est = run['theta_hat']
+    th, t = np.asarray(est.values, dtype=float), est.t
+    field_ = sc.field()
+    psi_max = float(field_.global_maximizer()[0])
+    notes = list(run.reader.notes)
+    if len(th) * h >= period:
+        mean = simulate.orbit_summary(t, th[:, None], h, period, [psi_max], ES_PERIODS)
+    else:                       # a short run: the mean of all of it (not a period mean)
+        mean = simulate.orbit_summary(t, th[:, None], h, len(th) * h, [psi_max], 1)
+        mean = dataclasses.replace(mean, periods=0)
+        notes.append(f'the run ({len(th) * h:g} s) is shorter than one dither period ({period:.6g} s): '
+                     'theta_hat\'s mean is over the whole run')
+    centre = float(mean.centre[0])
+    a = final_amplitude(run, sc)
+    land = landscape.analyze_1d(field_, a)
+    bar_max = None if land.maximizer is None else float(land.maximizer[0])
+    local = ascent_maximizer_1d(land, field_, a, centre)
+    d_bar = abs(centre - bar_max) if bar_max is not None else float('inf')
+    d_local = abs(centre - local) if local is not None else float('inf')
+    converged = bool(d_bar <= tolerance)
+    first, settled = settling(t, th[:, None], mean.centre, int(round(period / h)), tolerance)
+    topics, spread, messages_ok = message_checks(run, h)
+    win = th[len(th) - int(round(mean.periods * period / h)) if mean.periods else 0:]
+    report = {
+        'bag': run.path, 'scenario': sc.source, 'graph': sc.graph, 'mode': sc.node(sc.plant_node)['mode'],
+        'complete': run.reader.complete, 'notes': notes,
+        'samples': int(len(th)), 'duration_s': float(len(th) * h), 'h_s': h, 'dither_period_s': period,
+        'theta_hat_mean': centre, 'theta_hat_rms': float(mean.radius), 'theta_hat_range': [float(win.min()),
+                                                                                            float(win.max())],
+        'periods': mean.periods, 'window_s': [float(x) for x in mean.window], 'theta_hat_final': float(th[-1]),
+        'amplitude_final': a, 'amplitude_decay': bool(sc.node('es_controller')['amplitude_decay']),
+        'psi_maximizer': psi_max, 'distance_to_psi_maximizer': float(mean.distance),
+        'psi_bar_maximizer': bar_max, 'psi_bar_maxima': sorted(float(p.q[0]) for p in land.maxima),
+        'assumption_3_holds': bool(land.holds), 'distance_to_psi_bar_maximizer': float(d_bar),
+        'local_maximum_psi_bar': local, 'local_maximum_found': local is not None,
+        'distance_to_local_maximum': float(d_local),
+        'local_maximum_is_global': bool(local is not None and bar_max is not None and local == bar_max),
+        'converged': converged, 'tolerance': tolerance, 'expect': expect,
+        'first_within_tolerance_s': first, 'settled_within_tolerance_s': settled,
+        'messages': {rel: c.as_dict() for rel, c in topics.items()}, 'message_count_spread': int(spread),
+    }
+    return _conclude(report, messages_ok, _outcome(expect, converged, d_local, tolerance),
+                     None if resim is None else resimulate_es(run, resim, match_tolerance))
+
+
+def resimulate_es(run: Run, sc, match_tolerance: float = MATCH_TOLERANCE) -> dict:
+    """Run the classical scenario ``sc`` offline (:func:`esdi_ros.core.simulate.run_digital`)
+    for as many samples as the bag has and compare the recorded theta_hat and state x
+    with it: the largest |theta_hat_rec - theta_hat_sim| and |x_rec - x_sim| (2-norm)
+    over the recorded samples."""
+    series = {rel: run.series[rel] for rel in ('theta_hat', 'state') if rel in run.series and len(run[rel])}
+    if not series:
+        raise CheckError(f'{run.path}: no theta_hat or state messages to compare')
+    ks = {rel: _sample_indices(run, s, sc.h) for rel, s in series.items()}
+    tr = _resimulated(run, sc, max(int(k.max()) for k in ks.values()) + 1)
+    out = {'scenario': sc.source, 'samples': int(max(len(k) for k in ks.values())), 'tolerance': match_tolerance}
+    worst, at = 0.0, 0.0
+    for rel, key in (('theta_hat', 'theta_hat'), ('state', 'x')):
+        if rel not in series:
+            out[f'max_deviation_{rel}'] = None
+            continue
+        k = ks[rel]
+        rec = np.asarray(series[rel].values, dtype=float)
+        dev = np.abs(rec - tr.data[key][k]) if rec.ndim == 1 else np.linalg.norm(rec[:, :2] - tr.data[key][k], axis=1)
+        i = int(np.argmax(dev))
+        out[f'max_deviation_{rel}'] = float(dev[i])
+        if dev[i] >= worst:
+            worst, at = float(dev[i]), float(k[i] * sc.h)
+    out.update({'max_deviation': worst, 'at_s': at, 'passed': bool(worst <= match_tolerance)})
+    return out

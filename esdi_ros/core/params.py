@@ -224,8 +224,9 @@ NODE_SPECS: dict[str, list[Spec]] = {
     # recorder and replay (issue 4): see esdi_ros/nodes/recorder.py and replay.py
     'recorder': [
         _s('bag', '', 'directory of the rosbag2 bag to write (MCAP); an existing path is refused'),
-        _s('topics', ['/clock', 'position', 'velocity', 'signal', 'eta', 'signal_hp', 'force'],
-           "topics to record; relative names resolve in the recorder's namespace", min_length=1),
+        _s('topics', [''], "topics to record; relative names resolve in the recorder's namespace; [''] = the "
+           "topics of the stored scenario's graph (esdi_ros.core.bag.TOPICS; source_seeking without a "
+           'scenario)', min_length=1),
         _s('scenario_file', '', 'scenario file to store in the bag (default: the --params-file that is '
            'a scenario, if any); its sample rate and plant mode replace sample_rate and mode here'),
         _s('chunk_size', 262144, 'uncompressed bytes per MCAP chunk; a crash loses at most one chunk',

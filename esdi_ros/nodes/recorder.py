@@ -1,5 +1,10 @@
 """The ``recorder`` node: the graph's topics into a rosbag2 bag (MCAP), as serialized bytes.
 
+Topics: ``topics``, by default (``['']``) those of the stored scenario's graph
+(:data:`esdi_ros.core.bag.TOPICS`: source seeking /clock, position, velocity, signal,
+eta, signal_hp, force; classical ES /clock, state, signal, eta, signal_hp, theta,
+theta_hat, amplitude), the source-seeking ones without a scenario.
+
 Subscriptions are raw (``raw=True``): each message is written as the CDR bytes that
 arrived, never deserialized.  A topic is subscribed when its first publisher is
 discovered, with the QoS rosbag2 would request (reliable if every publisher offers it,
@@ -10,7 +15,8 @@ Log time (the simulated time a message belongs to, ns):
 
 * ``/clock``: its clock field; types whose first field is a std_msgs/Header
   (PointStamped, Vector3Stamped, ...): header.stamp (read from the first 12 bytes);
-* other types (std_msgs/Float64: signal, eta, signal_hp) carry no time.  Every node of
+* other types (std_msgs/Float64: signal, eta, signal_hp; theta, theta_hat, amplitude)
+  carry no time.  Every node of
   the graph publishes one message per message it receives, so every topic has exactly
   one message per step and the n-th message of a topic belongs to step n: log time n h.
   This needs the recorder to be up before the first step (``esdi run`` makes the plant
@@ -81,6 +87,15 @@ def message_class(type_name: str):
         raise ParameterError(f'message type {type_name}: the Python package {pkg} is not installed') from None
 
 
+def default_topics(topics, sc) -> list:
+    """The ``topics`` parameter, or for its default [''] the topics of the scenario's graph
+    (:data:`esdi_ros.core.bag.TOPICS`; the source-seeking graph's without a scenario)."""
+    wanted = [t for t in topics if t]
+    if wanted:
+        return wanted
+    return list(bag.graph_topics(sc.graph if sc is not None else 'source_seeking'))
+
+
 def request_qos(infos, depth: int) -> QoSProfile:
     """rosbag2's adapted request: reliable / transient local only if every publisher
     offers it (so the subscription matches them all)."""
@@ -113,7 +128,7 @@ class Recorder(Node):
             attachments[bag.SCENARIO_ATTACHMENT] = ('application/yaml', bag.scenario_yaml(sc).encode('utf-8'))
         self.scenario = sc
         self.depth = p['queue_depth']
-        self.topics = list(dict.fromkeys(self.resolve_topic_name(t) for t in p['topics']))
+        self.topics = list(dict.fromkeys(self.resolve_topic_name(t) for t in default_topics(p['topics'], sc)))
         self.writer = bag.BagWriter(p['bag'], chunk_size=p['chunk_size'], compression=p['compression'],
                                     attachments=attachments, fsync=p['fsync'],
                                     custom_data={'esdi_ros.mode': self.mode,
