@@ -187,3 +187,9 @@ def test_shared_override_and_the_classical_rate_limit():
         sc.with_overrides(['/**.sample_rate=1.9'])
     with pytest.raises(ScenarioError, match=r'/\*\*\.sample_rat: no node'):
         sc.with_overrides(['/**.sample_rat=2.0'])
+
+
+def test_readme_parameter_tables_are_current():
+    readme = (ROOT / 'README.md').read_text()
+    section = readme.split('<!-- BEGIN PARAMETERS -->\n', 1)[1].split('<!-- END PARAMETERS -->', 1)[0]
+    assert section == params.markdown_tables(), 'run: python -m esdi_ros.core.params (README Parameters)'

@@ -331,3 +331,36 @@ def manifold_kwargs(values: dict) -> tuple[str, dict]:
     """(manifold type, kwargs for :func:`esdi_ros.core.manifolds.make_manifold`)."""
     return values['manifold.type'], {k.split('.', 1)[1]: v for k, v in values.items()
                                      if k.startswith('manifold.') and k != 'manifold.type'}
+
+
+def _default_text(spec: Spec) -> str:
+    def one(x):
+        if isinstance(x, bool):
+            return str(x).lower()
+        if isinstance(x, float):                # 1.0, not 1: an integer would be refused
+            return repr(x) if x == int(x) else f'{x:.6g}'
+        return str(x)
+    d = spec.default
+    return '[' + ', '.join(one(x) for x in d) + ']' if isinstance(d, (list, tuple)) else one(d)
+
+
+def markdown_tables() -> str:
+    """The parameter tables of every node as Markdown (the README's "Parameters" section;
+    ``python -m esdi_ros.core.params`` prints it, a test keeps the README in step)."""
+    def rows(specs):
+        out = ['| parameter | type | default | allowed | description |', '|---|---|---|---|---|']
+        for s in specs:
+            desc = s.description.replace('|', '\\|') + ('' if s.read_only else ' (changeable at run time)')
+            out.append(f'| `{s.name}` | {s.type} | `{_default_text(s)}` | {s.allowed()} | {desc} |')
+        return out
+    lines = []
+    for node, specs in NODE_SPECS.items():
+        lines += [f'**`{node}`**', ''] + rows(specs) + ['']
+    for title, table in (('field (sensor, siso_plant)', FIELD_SPECS), ('manifold (controller)', MANIFOLD_SPECS)):
+        for kind, specs in table.items():
+            lines += [f'**{title}: `{kind}`**', ''] + rows(specs) + ['']
+    return '\n'.join(lines).rstrip() + '\n'
+
+
+if __name__ == '__main__':
+    print(markdown_tables(), end='')
