@@ -31,7 +31,10 @@ the profile :data:`FASTDDS_PROFILE` (<run dir>/fastdds.xml: 50 ms heartbeats).
 
 End: when the plant exits with 0 the run is complete; nodes with ``ends_itself=True``
 get ``finish_timeout`` s to exit on their own, then every node still running gets
-SIGINT, after ``grace`` s SIGTERM, after 2 s more SIGKILL.  If any node exits before
+SIGINT, after ``grace`` s SIGTERM, after 2 s more SIGKILL -- first the graph's nodes
+(each waits until its messages are acknowledged, :func:`esdi_ros.nodes.common.wait_acked`),
+then, once they have exited, the ``stop_last`` nodes (the recorder), which so receive
+every message the others sent.  If any node exits before
 the plant has finished, or the plant fails, or the launcher gets Ctrl-C / SIGTERM, the
 same stop sequence runs at once; if the launcher itself is killed, each node gets
 SIGTERM from the kernel (PR_SET_PDEATHSIG).  The Fast DDS shared-memory files (``/dev/shm/fastrtps_*``)
@@ -101,7 +104,8 @@ class NodeSpec:
     ``use_sim_time: true`` unless given).  ``wait``: the plant waits for this node's
     readiness report (the node must run a :class:`~esdi_ros.nodes.common.ReadyReporter`).
     ``ends_itself``: after the plant finished, give the node ``finish_timeout`` s to
-    exit on its own before it gets SIGINT."""
+    exit on its own before it gets SIGINT.  ``stop_last``: a listener (the recorder)
+    that gets SIGINT only once every other node has exited (:meth:`Graph.stop`)."""
 
     name: str
     module: str | None = None
@@ -110,6 +114,7 @@ class NodeSpec:
     ros_args: tuple = ()
     wait: bool = True
     ends_itself: bool = False
+    stop_last: bool = False
 
     def command(self, params_files) -> list:
         head = list(self.argv) if self.argv else [sys.executable, '-m', self.module or f'esdi_ros.nodes.{self.name}']
@@ -353,6 +358,8 @@ class Graph:
         self._reader = None
         self._stopping = False
         self._self_ending = {x.name for x in self.extra if x.ends_itself}
+        self._stop_last = {x.name for x in self.extra if x.stop_last}
+        self.stop_log: dict = {}                            # {node: {signal name / 'exited': monotonic s}}
 
     # -- start --------------------------------------------------------------------------------------
     def env(self) -> dict:
@@ -486,8 +493,10 @@ class Graph:
         result = RunResult(code, self.run_dir, self.domain_id, failed, message, self.summary, dict(self.logs),
                            {n: p.pid for n, p in self.procs.items()}, {n: p.returncode for n, p in self.procs.items()},
                            _tail(self.logs[failed]) if failed else '', removed)
+        t0 = min((t for d in self.stop_log.values() for t in d.values()), default=0.0)
         self._write_run_json(exit_codes=result.exit_codes, returncode=code, failed=failed, message=message,
-                             summary=self.summary, removed_shm=removed)
+                             summary=self.summary, removed_shm=removed,
+                             stop={n: {k: round(t - t0, 4) for k, t in d.items()} for n, d in self.stop_log.items()})
         return result
 
     def _join_reader(self):
@@ -510,34 +519,50 @@ class Graph:
 
     # -- stop -------------------------------------------------------------------------------------------
     def stop(self):
-        """SIGINT to every running node, SIGTERM after ``grace`` s, SIGKILL 2 s later."""
+        """Stop every running node in two rounds: first the graph's nodes, then the
+        ``stop_last`` ones (the recorder), so that these receive everything the others
+        sent (each node waits for its messages to be acknowledged before it exits).
+        Each round: SIGINT, SIGTERM after ``grace`` s, SIGKILL 2 s later.  The times
+        go into run.json (``stop``)."""
         if self._stopping:
             return
         self._stopping = True
         old = signal.signal(signal.SIGINT, signal.SIG_IGN) if threading.current_thread() is threading.main_thread() \
             else None
         try:
-            for sig, wait in ((signal.SIGINT, self.grace), (signal.SIGTERM, 2.0), (signal.SIGKILL, 5.0)):
-                alive = [p for p in self.procs.values() if p.poll() is None]
-                if not alive:
-                    break
-                for p in alive:
-                    for n, q in self.procs.items():
-                        if q is p and sig == signal.SIGKILL:
-                            self.shm[n] = self.shm.get(n, set()) | shm_files(p.pid)
-                    try:
-                        os.kill(p.pid, sig)
-                        if sig != signal.SIGKILL:
-                            os.kill(p.pid, signal.SIGCONT)         # a stopped process must run to see it
-                    except ProcessLookupError:
-                        pass
-                deadline = time.monotonic() + wait
-                while time.monotonic() < deadline and any(p.poll() is None for p in alive):
-                    time.sleep(0.05)
+            first = [n for n in self.procs if n not in self._stop_last]
+            for names in (first, [n for n in self.procs if n in self._stop_last]):
+                self._stop_round(names)
             self._join_reader()
         finally:
             if old is not None:
                 signal.signal(signal.SIGINT, old)
+
+    def _stop_round(self, names):
+        procs = {n: self.procs[n] for n in names}
+        for sig, wait in ((signal.SIGINT, self.grace), (signal.SIGTERM, 2.0), (signal.SIGKILL, 5.0)):
+            alive = {n: p for n, p in procs.items() if p.poll() is None}
+            if not alive:
+                break
+            for n, p in alive.items():
+                if sig == signal.SIGKILL:
+                    self.shm[n] = self.shm.get(n, set()) | shm_files(p.pid)
+                try:
+                    os.kill(p.pid, sig)
+                    if sig != signal.SIGKILL:
+                        os.kill(p.pid, signal.SIGCONT)         # a stopped process must run to see it
+                except ProcessLookupError:
+                    pass
+                self.stop_log.setdefault(n, {})[signal.Signals(sig).name] = time.monotonic()
+            deadline = time.monotonic() + wait
+            while time.monotonic() < deadline and any(p.poll() is None for p in alive.values()):
+                for n, p in alive.items():
+                    if p.poll() is not None:
+                        self.stop_log[n].setdefault('exited', time.monotonic())
+                time.sleep(0.02)
+            for n, p in alive.items():
+                if p.poll() is not None:
+                    self.stop_log[n].setdefault('exited', time.monotonic())
 
     def _clean_shm(self) -> list:
         files = set()

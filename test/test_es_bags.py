@@ -212,9 +212,10 @@ def _record_ros(name, d):
                            capture_output=True, text=True, timeout=300)
         assert r.returncode == 0, r.stderr
         return r.stdout
-    res = launch.run_graph(_scenario(name), [recorder_node(d / 'ros')], progress=False, domain_id=int(domain))
+    res = launch.run_graph(_scenario(name), [recorder_node(d / 'ros')], progress=False, domain_id=int(domain),
+                           run_dir=d / 'run')
     assert res.ok, res.message + '\n' + res.log_tail
-    return ''
+    return json.loads((d / 'run' / 'run.json').read_text())
 
 
 @pytest.fixture(scope='module')
@@ -258,6 +259,12 @@ def test_ros_classical_bag_equals_the_offline_bag(ros_bag, offline):
         rel: len(tr.t) + (rel == '/clock') for rel in bag.TOPICS['classical_es']}
     if name == 'a04':
         assert abs(r['theta_hat_mean'] - LOCAL_04) < 0.03 and not r['converged']
+        # the launcher stopped the recorder only after the graph's nodes had exited (each
+        # once its messages were acknowledged: no warning in the logs)
+        stop = stdout['stop']
+        assert stop['recorder']['SIGINT'] >= max(stop[n]['exited'] for n in ('highpass', 'es_controller'))
+        logs = (ros.parent / 'run').glob('*.log')
+        assert not any('not acknowledged' in f.read_text() for f in logs)
     else:                                # esdi run printed the check's summary and wrote the plot
         assert abs(r['theta_hat_mean'] - ONLY_07) < 0.01 and r['converged']
         assert 'converged to the global maximizer of psi_bar_a: yes' in stdout and 'PASSED: messages' in stdout
@@ -297,3 +304,40 @@ def test_replay_of_a_classical_bag_into_a_recorder(ros_a04, tmp_path):
     assert set(b.topics) == set(a.topics) == {bag.resolve_topic(t) for t in bag.TOPICS['classical_es']}
     for topic in a.topics:
         assert [(m[2], m[4]) for m in a.topic_messages(topic)] == [(m[2], m[4]) for m in b.topic_messages(topic)], topic
+
+
+@pytest.mark.ros
+def test_nodes_wait_for_acknowledgements_before_the_recorder_stops(tmp_path):
+    """A frozen recorder (SIGSTOP) acknowledges nothing: stopped mid-run, the graph's nodes
+    wait common.STOP_ACK_TIMEOUT = 2 s for it and say so, and the launcher sends the
+    recorder its SIGINT (and SIGCONT) only after they exited; the bag is then finished."""
+    import os
+    import signal
+    import time
+    from esdi_ros import launch
+    from esdi_ros.commands.bag import recorder_node
+    from esdi_ros.nodes.common import STOP_ACK_TIMEOUT
+    sc = scenario.load(CONFIG / 'fig2_a04.yaml', [RATE, 'siso_plant.duration=2000.0', 'siso_plant.mode="realtime"',
+                                                 'siso_plant.real_time_factor=100.0'])
+    g = launch.Graph(sc, [recorder_node(tmp_path / 'bag')], run_dir=tmp_path / 'run', progress=False,
+                     domain_id=launch.choose_domain_id(env={}))
+    try:
+        g.start()
+        deadline = time.monotonic() + 60
+        while g.step[0] < 200 and time.monotonic() < deadline:      # realtime steps under way
+            time.sleep(0.1)
+        assert g.step[0] >= 200, 'the realtime run did not start'
+        os.kill(g.procs['recorder'].pid, signal.SIGSTOP)
+        time.sleep(0.3)                                           # unacknowledged samples pile up
+    finally:
+        g.stop()
+    log = g.stop_log
+    for n in ('siso_plant', 'highpass', 'es_controller'):
+        # they waited the whole timeout (the recorder was frozen) but not much longer
+        assert STOP_ACK_TIMEOUT - 0.1 < log[n]['exited'] - log[n]['SIGINT'] < STOP_ACK_TIMEOUT + 2.0, (n, log)
+        assert 'not acknowledged by every subscriber within 2 s' in (tmp_path / 'run' / f'{n}.log').read_text(), n
+        assert g.procs[n].returncode == 0
+    assert log['recorder']['SIGINT'] >= max(log[n]['exited'] for n in ('siso_plant', 'highpass', 'es_controller'))
+    assert g.procs['recorder'].returncode == 0
+    r = bag.BagReader(tmp_path / 'bag')
+    assert r.complete and r.metadata is not None and r.topics['/theta_hat'].message_count >= 200

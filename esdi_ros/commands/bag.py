@@ -97,7 +97,8 @@ def print_info(rep):
 def recorder_node(path):
     """The recorder as an extra node of ``esdi run`` (:class:`esdi_ros.launch.NodeSpec`):
     the plant waits for its subscriptions before step 0; it stores the run's scenario
-    (the params.yaml every node gets).  Refuses an existing ``path`` before anything starts."""
+    (the params.yaml every node gets); it is stopped last, after every other node has
+    exited (so it receives all they sent).  Refuses an existing ``path`` before anything starts."""
     import os
     import pathlib
 
@@ -107,7 +108,7 @@ def recorder_node(path):
     if os.path.lexists(path):
         raise bag.BagExistsError(f'--bag {path}: already exists; refusing to overwrite a bag '
                                  '(choose another path or remove it)')
-    return launch.NodeSpec('recorder', params={'bag': str(path)}, wait=True, ends_itself=False)
+    return launch.NodeSpec('recorder', params={'bag': str(path)}, wait=True, ends_itself=False, stop_last=True)
 
 
 def report_recording(path, grid: int = 120, text: bool = True) -> tuple:

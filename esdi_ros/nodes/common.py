@@ -40,6 +40,7 @@ import os
 import re
 import signal
 import sys
+import threading
 import time
 
 import rclpy
@@ -48,10 +49,13 @@ from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, ParameterType, SetParametersResult
 from rclpy.clock import Clock, ClockType
+from rclpy.duration import Duration
 from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
+from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.signals import SignalHandlerOptions
 
 from ..core import cdr
 from ..core.bag import FRAME_ID, step_stamp_ns
@@ -517,24 +521,59 @@ def spin(node, done=lambda: False, executor=None):
         pass
 
 
-def _quiet_sigint(signum, frame):
-    """Python-level SIGINT handler: rclpy's own handler (installed by rclpy.init, which
-    chains to this one) shuts the context down; no KeyboardInterrupt is raised inside a
-    callback, so Ctrl-C and the launcher's SIGINT stop a node without a trace."""
+#: how long (s) a node that gets SIGINT / SIGTERM waits for every reliable subscriber to
+#: acknowledge what its publishers sent, before it exits (esdi run's launcher stops the
+#: graph's nodes first and the recorder only after they have exited, so the recorder
+#: gets every sample; Fast DDS acknowledges within ~0.06 s with esdi run's 50 ms
+#: heartbeats).  The launcher escalates to SIGTERM after 5 s.
+STOP_ACK_TIMEOUT = 2.0
+
+
+def init_stoppable(argv) -> threading.Event:
+    """rclpy.init without rclpy's signal handlers (which would shut the context down at
+    once, dropping what the publishers have not delivered yet): SIGINT and SIGTERM set
+    the returned Event instead; the caller stops spinning, waits for the acknowledgements
+    (:func:`wait_acked`) and shuts rclpy down."""
+    rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
+    stop = threading.Event()
+
+    def handler(signum, frame):
+        stop.set()
+    signal.signal(signal.SIGINT, handler)
+    signal.signal(signal.SIGTERM, handler)
+    return stop
+
+
+def wait_acked(node, timeout: float = STOP_ACK_TIMEOUT) -> list:
+    """Wait (at most ``timeout`` s in all) until every reliable subscriber has acknowledged
+    the messages of ``node``'s data publishers (not /rosout, /parameter_events and the
+    readiness reports); returns the topics still unacknowledged."""
+    deadline = time.monotonic() + timeout
+    left = []
+    for pub in list(node.publishers):
+        topic = pub.topic_name
+        if topic in _INFRASTRUCTURE or topic.rsplit('/', 1)[-1] == READY_TOPIC:
+            continue
+        try:
+            if not pub.wait_for_all_acked(Duration(seconds=max(deadline - time.monotonic(), 0.0))):
+                left.append(topic)
+        except _rclpy.RCLError:
+            left.append(topic)
+    return left
 
 
 def main(cls, args=None) -> int:
     """Run the node class ``cls`` (an rclpy Node with :class:`EsdiNode`) until it
-    finishes, fails, or gets SIGINT/SIGTERM.  Exit codes: 0 done or stopped, 1 failed
+    finishes, fails, or gets SIGINT/SIGTERM; then wait until its messages are
+    acknowledged (:func:`wait_acked`) and exit.  Exit codes: 0 done or stopped, 1 failed
     at run time, 2 bad parameters."""
     argv = sys.argv if args is None else args
-    signal.signal(signal.SIGINT, _quiet_sigint)
     for path in params_files(argv):
         if not os.path.isfile(path):
             print(f'{cls.KEY}: error: --params-file {path}: no such file', file=sys.stderr)
             return 2
     try:
-        rclpy.init(args=argv)
+        stop = init_stoppable(argv)
     except Exception as err:                   # rcl's argument / params-file parser
         print(f'{cls.KEY}: error: bad command line: {" ".join(str(err).split())}', file=sys.stderr)
         return 2
@@ -548,14 +587,14 @@ def main(cls, args=None) -> int:
             name = node.get_name() if node is not None else cls.KEY
             print(f'{name}: error: {err}', file=sys.stderr)
             return 2
-        except Exception:
-            if rclpy.ok():
-                raise
-            return 0                            # SIGINT / SIGTERM during start-up
-        spin(node, lambda: node.exit_code is not None)
+        spin(node, lambda: node.exit_code is not None or stop.is_set())
         code = node.exit_code or 0
         if node.error:
             print(f'{node.get_name()}: error: {node.error}', file=sys.stderr)
+        left = wait_acked(node)
+        if left:
+            print(f'{node.get_name()}: warning: not acknowledged by every subscriber within {STOP_ACK_TIMEOUT:g} s: '
+                  + ', '.join(left), file=sys.stderr)
     finally:
         if node is not None:
             node.destroy_node()

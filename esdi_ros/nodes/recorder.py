@@ -51,7 +51,6 @@ import contextlib
 import dataclasses
 import functools
 import importlib
-import signal
 import sys
 import threading
 import time
@@ -60,7 +59,6 @@ import rclpy
 import yaml
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
-from rclpy.signals import SignalHandlerOptions
 
 from ..core import bag, cdr, scenario
 from ..core.errors import EsdiError, ParameterError
@@ -277,13 +275,7 @@ def stoppable(argv):
     """rclpy.init without rclpy's signal handlers (which would shut the context down
     before the queued messages are recorded or the publishers acknowledged): SIGINT and
     SIGTERM set the yielded Event instead.  rclpy is shut down at the end."""
-    rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
-    stop = threading.Event()
-
-    def handler(signum, frame):
-        stop.set()
-    signal.signal(signal.SIGINT, handler)
-    signal.signal(signal.SIGTERM, handler)
+    stop = common.init_stoppable(argv)
     try:
         yield stop
     finally:
