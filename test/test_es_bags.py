@@ -341,3 +341,21 @@ def test_nodes_wait_for_acknowledgements_before_the_recorder_stops(tmp_path):
     assert g.procs['recorder'].returncode == 0
     r = bag.BagReader(tmp_path / 'bag')
     assert r.complete and r.metadata is not None and r.topics['/theta_hat'].message_count >= 200
+
+
+@pytest.mark.ros
+def test_realtime_classical_run_is_recorded_whole(tmp_path):
+    """Realtime mode (250 steps/s: h = 0.4 s at real_time_factor 100, 3 s of wall time):
+    every sample of every topic once, at its time (the recorder counts the Float64
+    topics against the latest /clock)."""
+    from esdi_ros import launch
+    from esdi_ros.commands.bag import recorder_node
+    sc = scenario.load(CONFIG / 'fig2_a04.yaml', [RATE, 'siso_plant.duration=300.0', 'siso_plant.mode="realtime"',
+                                                 'siso_plant.real_time_factor=100.0'])
+    res = launch.run_graph(sc, [recorder_node(tmp_path / 'rt')], progress=False,
+                           domain_id=launch.choose_domain_id(env={}))
+    assert res.ok and res.summary['mode'] == 'realtime', res.message
+    r = checks.check_run(bag.read_run(tmp_path / 'rt'), expect='any')
+    assert r['mode'] == 'realtime' and r['checks']['messages'], r['messages']
+    assert {rel: m['count'] for rel, m in r['messages'].items()} == {
+        rel: 750 + (rel == '/clock') for rel in bag.TOPICS['classical_es']}
