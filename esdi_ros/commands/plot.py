@@ -234,8 +234,6 @@ def plot_es_run(run, out, dpi: int = 130, report: dict | None = None) -> str:
         if ax is not axes[-1]:
             ax.sharex(axes[-1])
     if first is not None:
-        late = first > 0.5 * t[-1]
-        text = rf"one-period mean of $\hat\theta$ within {report['tolerance']:g} of its final mean"
-        axes[0].annotate(f'{text} ' if late else f' {text}', (first, 0.97), xycoords=('data', 'axes fraction'),
-                         va='top', ha='right' if late else 'left', fontsize=8, color='0.3').set_in_layout(False)
+        axes[-1].set_xlabel(rf"simulated time t [s]; dashed: the one-period mean of $\hat\theta$ is within "
+                            f"{report['tolerance']:g} of its final mean, t = {first:.6g} s")
     return _save(fig, out, dpi)
