@@ -234,6 +234,6 @@ def plot_es_run(run, out, dpi: int = 130, report: dict | None = None) -> str:
         if ax is not axes[-1]:
             ax.sharex(axes[-1])
     if first is not None:
-        axes[-1].set_xlabel(rf"simulated time t [s]; dashed: the one-period mean of $\hat\theta$ is within "
+        axes[-1].set_xlabel(rf"simulated time t [s]; dashed: the one-period mean of $\hat\theta$ first within "
                             f"{report['tolerance']:g} of its final mean, t = {first:.6g} s")
     return _save(fig, out, dpi)
