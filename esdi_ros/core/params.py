@@ -341,7 +341,9 @@ def _default_text(spec: Spec) -> str:
             return repr(x) if x == int(x) else f'{x:.6g}'
         return str(x)
     d = spec.default
-    return '[' + ', '.join(one(x) for x in d) + ']' if isinstance(d, (list, tuple)) else one(d)
+    if isinstance(d, (list, tuple)):            # strings quoted: [''] is not []
+        return '[' + ', '.join(repr(x) if isinstance(x, str) else one(x) for x in d) + ']'
+    return one(d)
 
 
 def markdown_tables() -> str:
