@@ -33,7 +33,7 @@ def test_shipped_scenarios_load_and_every_key_is_declared(path):
     for section, body in raw.items():
         if section in ('esdi',):
             continue
-        flat = scenario._flatten(body['ros__parameters'])
+        flat = scenario.flatten(body['ros__parameters'])
         nodes = sc.nodes if section == '/**' else [section.lstrip('/')]
         declared = set().union(*({s.name for s in params.specs_for(n, sc.node(n))} for n in nodes))
         assert set(flat) - {'use_sim_time'} <= declared, (section, set(flat) - declared)
@@ -69,7 +69,7 @@ def test_fig4_values_are_the_papers():
 ])
 def test_bad_values_name_file_key_value_and_allowed(tmp_path, node, key, value, expect):
     doc = fig4_doc()
-    sec = scenario._flatten(doc[node]['ros__parameters'])
+    sec = scenario.flatten(doc[node]['ros__parameters'])
     sec[key] = value
     doc[node]['ros__parameters'] = scenario._nest(sec)
     path = write(tmp_path, doc)

@@ -47,12 +47,13 @@ SHARED = '/**'
 MIN_SAMPLES_PER_DITHER_PERIOD = 20
 
 
-def _flatten(d: dict, prefix: str = '') -> dict:
+def flatten(d: dict, prefix: str = '') -> dict:
+    """Nested parameter mappings -> dotted names, as rcl reads a parameter file."""
     out = {}
     for k, v in d.items():
         key = f'{prefix}{k}'
         if isinstance(v, dict):
-            out.update(_flatten(v, key + '.'))
+            out.update(flatten(v, key + '.'))
         else:
             out[key] = v
     return out
@@ -164,7 +165,7 @@ class Scenario:
     def with_values(self, node: str, **values) -> 'Scenario':
         """A new scenario with some of ``node``'s parameters replaced (Python values)."""
         doc = self.to_document()
-        sec = _flatten(doc[node]['ros__parameters'])
+        sec = flatten(doc[node]['ros__parameters'])
         sec.update(values)
         doc[node]['ros__parameters'] = _nest(sec)
         return _build(doc, self.source, (), strict=False)
@@ -238,7 +239,7 @@ def _sections(doc, source):
                 or not isinstance(body['ros__parameters'], dict):
             raise ScenarioError(f'{source}: section {name!r} must contain exactly one key, '
                                 'ros__parameters, holding a mapping')
-        out[key] = _flatten(body['ros__parameters'])
+        out[key] = flatten(body['ros__parameters'])
     return out
 
 

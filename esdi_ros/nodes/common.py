@@ -61,6 +61,7 @@ from ..core import cdr
 from ..core.bag import FRAME_ID, step_stamp_ns
 from ..core.errors import EsdiError, ParameterError
 from ..core.params import FIELD_OWNERS, FIELD_TYPE, MANIFOLD_OWNERS, MANIFOLD_TYPE, Spec, specs_for
+from ..core.scenario import flatten
 
 __all__ = ['FRAME_ID', 'READY_TOPIC', 'DATA_DEPTH', 'data_qos', 'ready_qos', 'step_stamp_ns', 'stamp_msg',
            'stamp_ns', 'sample_index', 'declare_parameters', 'refuse_invalid_changes', 'ReadyReporter',
@@ -205,16 +206,6 @@ def params_files(argv) -> list:
     return _ros_args(argv)[0]
 
 
-def _flat(d, prefix=''):
-    out = {}
-    for k, v in (d or {}).items():
-        if isinstance(v, dict):
-            out.update(_flat(v, f'{prefix}{k}.'))
-        else:
-            out[f'{prefix}{k}'] = v
-    return out
-
-
 def _section_pattern(section: str):
     """The node names a params-file section applies to, as rcl matches them: a fully
     qualified name ('sensor' means '/sensor'), '*' one name token, '**' any number."""
@@ -242,7 +233,7 @@ def _params_sections(node, argv) -> tuple:
                 if '*' not in section and section.rstrip('/').rsplit('/', 1)[-1] == node.get_name():
                     elsewhere.append((section, path))
                 continue
-            params = _flat(body.get('ros__parameters') if isinstance(body, dict) else None)
+            params = flatten((body.get('ros__parameters') if isinstance(body, dict) else None) or {})
             if '*' in section:
                 wild |= set(params)
             else:

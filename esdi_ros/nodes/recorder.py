@@ -153,7 +153,7 @@ class Recorder(Node):
         command line that is a scenario (has the ``esdi`` section), else None."""
         if path:
             return scenario.load(path)
-        for f in common._ros_args(argv)[0]:
+        for f in common.params_files(argv):
             try:
                 with open(f, encoding='utf-8') as fh:
                     doc = yaml.safe_load(fh)
