@@ -52,7 +52,7 @@ BAD = [
     ('controller', "epsilon: 'small'", "controller: error: epsilon = 'small': expected a floating-point number > 0 [s]"),
     ('controller', 'manifold: {type: ellipse, radius: 1.0}', 'controller: error: manifold.radius: unknown '
      'parameter; controller declares: c, epsilon, hold_average, manifold.rotation, manifold.semi_axes, '
-     'manifold.type, mu, phase, sample_rate, use_sim_time'),
+     'manifold.type, marker_period, marker_points, mu, phase, sample_rate, use_sim_time'),
 ]
 
 

@@ -1,6 +1,6 @@
-"""The field_map node: psi_bar_M as nav_msgs/OccupancyGrid, the trajectory as nav_msgs/Path
-and the dither curve as a visualization_msgs/Marker (what Foxglove / RViz show), alone and
-recorded through ``esdi run --field-map --bag``."""
+"""What Foxglove / RViz show: the field_map node's psi_bar_M as nav_msgs/OccupancyGrid, the
+plant's trajectory as nav_msgs/Path and the controller's dither curve as a
+visualization_msgs/Marker, alone and recorded through ``esdi run --field-map --bag``."""
 import subprocess
 import sys
 import time
@@ -10,6 +10,7 @@ import pytest
 
 from esdi_ros import cli, launch
 from esdi_ros.core import averaging, bag, cdr, manifolds, scenario
+from esdi_ros.core.dynamics import transformed
 from esdi_ros.core.fields import PaperField2D
 
 from conftest import CONFIG
@@ -60,7 +61,7 @@ def test_field_map_publishes_the_scaled_landscape_once():
     assert np.all(np.abs(-12 + (top + 0.5) * 0.1) < 0.2)
 
 
-def test_run_with_field_map_records_map_path_and_dither(tmp_path, capsys):
+def test_run_with_field_map_records_map_plant_path_and_controller_dither(tmp_path, capsys):
     from rclpy.serialization import deserialize_message
     from nav_msgs.msg import OccupancyGrid, Path
     from visualization_msgs.msg import Marker
@@ -84,17 +85,34 @@ def test_run_with_field_map_records_map_path_and_dither(tmp_path, capsys):
         t = p.header.stamp.sec * 10**9 + p.header.stamp.nanosec
         assert (p.pose.position.x, p.pose.position.y) == tuple(at[t])
     sc = scenario.load(CONFIG / 'fig4_disk_a1.yaml')
-    eps_kappa_U = sc.node('controller')['epsilon'] * 1.0 * 1.0          # eps (kappa/m) |U|, disk a = 1
+    law, plant = sc.force_law(), sc.node('plant')
+    eps_kappa_U = law.epsilon * plant['damping'] / plant['mass'] * 1.0     # eps (kappa/m) |U|, disk a = 1
     for m in msgs['dither'][::10]:
         mk = deserialize_message(bytes(m[bag.DATA]), Marker)
-        assert mk.type == Marker.LINE_STRIP and mk.header.frame_id == 'world'
+        assert mk.type == Marker.LINE_STRIP and mk.header.frame_id == 'world' and len(mk.points) == 97
         pts = np.array([(p.x, p.y) for p in mk.points])
         centre = pts[:-1].mean(axis=0)                                  # closed strip: last = first
-        assert np.allclose(np.linalg.norm(pts - centre, axis=1), 1.0, atol=1e-9)   # dM: the unit circle
-        # the mass is on the drawn curve up to the eq. (26) term eps (kappa/m) U, 0.1 m
-        qk = at[mk.header.stamp.sec * 10**9 + mk.header.stamp.nanosec]
-        gap = np.min(np.linalg.norm(pts - qk, axis=1))
-        assert gap < eps_kappa_U + 2 * np.pi / 96
+        assert np.allclose(np.linalg.norm(pts - centre, axis=1), 1.0, atol=1e-9)   # dM: the unit circle u
+        t = mk.header.stamp.sec * 10**9 + mk.header.stamp.nanosec
+        qk = at[t]
+        # the controller's centre q_k - u(tau_k) (m = mu, no damping term) puts the mass on the
+        # unit circle, at most half a step of the 96 points (the chord 2 sin(pi/192)) from one
+        assert np.linalg.norm(qk - centre) == pytest.approx(1.0, abs=1e-9)
+        assert np.min(np.linalg.norm(pts - qk, axis=1)) <= 2 * np.sin(np.pi / 192) + 1e-9
+        # and it misses the true centre of eq. (26) by exactly eps (kappa/m) |U| = 0.1 m (mu = m)
+        true_centre, _ = transformed(law, plant['mass'], plant['damping'], t * 1e-9, qk, np.zeros(2))
+        assert np.linalg.norm(centre - true_centre) == pytest.approx(eps_kappa_U, abs=1e-9)
+
+
+def test_path_and_marker_can_be_switched_off(tmp_path, capsys):
+    path = tmp_path / 'off'
+    code = cli.main(['run', str(CONFIG / 'fig4_disk_a1.yaml'), '--duration', '2', '--field-map', '--bag', str(path),
+                     '--set', 'plant.path_period=0.0', '--set', 'controller.marker_period=0.0', '--no-progress',
+                     '--domain-id', str(launch.choose_domain_id(env={}))])
+    assert code == 0, capsys.readouterr().out
+    r = bag.BagReader(path)
+    assert len(r.topic_messages('/position')) == 400
+    assert r.topic_messages('/path') == [] and r.topic_messages('/dither') == []
 
 
 def test_field_map_refuses_a_classical_scenario():

@@ -26,8 +26,9 @@ def add_arguments(p):
     p.add_argument('--no-progress', action='store_true', help='no progress bar')
     p.add_argument('--json', action='store_true', help="print the plant's summary as JSON")
     p.add_argument('--field-map', action='store_true',
-                   help='also start the field_map node: psi_bar_M as nav_msgs/OccupancyGrid (field_map), the '
-                   'trajectory (path) and the dither curve (dither marker) for Foxglove / RViz; recorded with --bag')
+                   help='also start the field_map node: psi_bar_M as nav_msgs/OccupancyGrid (field_map) for '
+                   "Foxglove / RViz; with --bag record it, the plant's trajectory (path) and the controller's "
+                   'dither curve (dither marker)')
     p.add_argument('--bag', metavar='PATH', help='record the run with the recorder node into this rosbag2 bag '
                    '(refused if it exists); at the end print esdi check\'s summary and write the plot PATH.png')
 
@@ -50,9 +51,10 @@ def run(args, extra=()) -> int:
         rec = recorder_node(args.bag)
         if getattr(args, 'field_map', False):
             from ..core.bag import graph_topics
-            from ..nodes.field_map import TOPICS
+            from ..nodes import field_map, visual
             default = list(graph_topics(sc.graph))
-            rec.params = {**(rec.params or {}), 'topics': [*(rec.params or {}).get('topics', default), *TOPICS]}
+            rec.params = {**(rec.params or {}), 'topics': [*(rec.params or {}).get('topics', default),
+                                                           *field_map.TOPICS, *visual.topics_of(sc)]}
         extra = [*extra, rec]
     g = launch.Graph(sc, extra, run_dir=args.run_dir, domain_id=args.domain_id, discovery=args.discovery_range,
                      progress=False if args.no_progress else None)

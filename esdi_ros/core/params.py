@@ -164,6 +164,12 @@ NODE_SPECS: dict[str, list[Spec]] = {
         _s('wait_for', ['sensor', 'highpass', 'controller'], 'nodes (names relative to the plant\'s '
            'namespace) whose readiness reports on graph_ready the plant waits for before step 0 '
            '(see esdi_ros.nodes.common.ReadyReporter)', min_length=1),
+        # visualisation (issue 5): see esdi_ros/nodes/plant.py
+        _s('path_period', 0.2, 'one pose of the path topic every this much simulated time (0: no path)',
+           's', low=0.0),
+        _s('path_publish_period', 1.0, 'publish path (all poses kept) every this much simulated time',
+           's', low=0.0, low_open=True),
+        _s('path_length', 2000, 'poses kept in path (the oldest are dropped)', 'poses', low=1),
     ],
     'sensor': [
         _s('noise_std', 0.0, 'standard deviation of additive Gaussian measurement noise (0: off)',
@@ -186,6 +192,10 @@ NODE_SPECS: dict[str, list[Spec]] = {
         _s('hold_average', True, 'hold the mean of the known dither terms over each sample '
            '(true) instead of their value at t_k (false); see ForceLaw'),
         SAMPLE_RATE,
+        # visualisation (issue 5): see esdi_ros/nodes/controller.py
+        _s('marker_period', 0.2, 'publish the dither marker every this much simulated time (0: no marker)',
+           's', low=0.0),
+        _s('marker_points', 96, 'points of the dither curve marker', low=8),
     ],
     'siso_plant': [
         _s('initial_state', [0.0, 0.0], 'x(0) of eq. (17)', '', length=2),
@@ -214,12 +224,6 @@ NODE_SPECS: dict[str, list[Spec]] = {
         _s('region', [0.0, 0.0, 0.0, 0.0], 'x0, x1, y0, y1 of the map; all equal: the square around '
            "psi's maximizer that esdi landscape uses", 'm', length=4),
         _s('resolution', 0.1, 'side of a map cell', 'm', low=0.0, low_open=True),
-        _s('path_period', 0.2, 'one pose of path and one dither marker every this much simulated time',
-           's', low=0.0, low_open=True),
-        _s('path_publish_period', 1.0, 'publish path (all poses kept) every this much simulated time',
-           's', low=0.0, low_open=True),
-        _s('path_length', 2000, 'poses kept in path (the oldest are dropped)', 'poses', low=1),
-        _s('marker_points', 96, 'points of the dither curve marker', low=8),
     ],
     # recorder and replay (issue 4): see esdi_ros/nodes/recorder.py and replay.py
     'recorder': [

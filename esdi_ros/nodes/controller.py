@@ -16,17 +16,37 @@ the mean of the dither terms over [t_k, t_k + h).  ``ForceLaw.force(t, y)`` is
 ``terms(t_k)``, when position k arrives, while the sensor and the filter work on sample
 k, and only ``combine`` when y_k - eta_k arrives -- the same arithmetic (bit for bit),
 ~0.1 ms less per lockstep step (bench/graph.py).
+
+For Foxglove / RViz the controller also publishes ``dither`` (visualization_msgs/Marker,
+LINE_STRIP, namespace ``dither``, id 0, frame ``world``, stamp t_k) every
+``marker_period`` s of simulated time (0: no marker topic): its dither curve dM, the
+closed curve u(tau) at ``marker_points`` + 1 values of tau in [0, 2 pi], drawn around
+its estimate of the current orbit centre.  The controller knows mu but neither the mass
+m nor the damping kappa (they are the plant's); its best estimate is m = mu (its own
+mass estimate, eq. 23) and no damping term, so it draws what it commands -- the curve u,
+which the force mu/eps^2 u''(t/eps) makes the mass trace as (mu/m) u (eq. 24), i.e. u
+itself when mu = m -- around
+
+    q^_k = q_k - u(tau_k)     (eq. 26 with m = mu and kappa = 0:
+                               :func:`esdi_ros.core.dynamics.transformed`),
+
+so the mass q_k lies on the drawn curve.  The true centre of eq. (26) differs from q^_k by
+eps (kappa/m) (mu/m) U(tau_k) (0.1 m in Fig. 4) and, when mu != m, by (1 - mu/m) u(tau_k).
+The marker is built after the force of sample k is out (off the lockstep chain).
 """
 from __future__ import annotations
 
 import sys
 from collections import deque
 
+import numpy as np
 from geometry_msgs.msg import PointStamped, Vector3Stamped
 from std_msgs.msg import Float64
+from visualization_msgs.msg import Marker
 
+from ..core.dynamics import transformed
 from ..core.scenario import force_law_of
-from . import common
+from . import common, visual
 
 
 class Controller(common.EsdiNode):
@@ -45,10 +65,17 @@ class Controller(common.EsdiNode):
         self.pos_sub = self.create_subscription(PointStamped, 'position', self.on_position, common.data_qos(),
                                                 raw=True)
         self.hp_sub = self.create_subscription(Float64, 'signal_hp', self.on_signal_hp, common.data_qos(), raw=True)
+        self.marker_due = visual.Throttle(p['marker_period'])
+        self.markers: deque = deque()                   # (t_k, q_k) whose marker is due
+        if self.marker_due.enabled:
+            self.curve = self.law.manifold.u(np.linspace(0.0, 2 * np.pi, p['marker_points'] + 1))  # closed
+            self.marker_pub = self.create_publisher(Marker, 'dither', common.data_qos())
 
     @common.guarded
     def on_position(self, data: bytes):
-        t_ns = common.read_stamped(data)[0]
+        t_ns, x, y, _ = common.read_stamped(data)
+        if self.marker_due.due(t_ns):
+            self.markers.append((t_ns, np.array((x, y))))
         self.stamps.append((t_ns, self.law.terms(common.sample_index(t_ns, self.h) * self.h)))
         if len(self.stamps) > common.DATA_DEPTH:
             self.stamps.popleft()
@@ -69,6 +96,16 @@ class Controller(common.EsdiNode):
             f = self.law.combine(ff, nrm, y_hp)             # = law.force(t_k, y_hp)
             self.pub.publish(common.stamped(t_ns, float(f[0]), float(f[1])))
             self.samples += 1
+            while self.markers and self.markers[0][0] < t_ns:     # its stamp was dropped (realtime lag)
+                self.markers.popleft()
+            if self.markers and self.markers[0][0] == t_ns:
+                self.publish_marker(*self.markers.popleft())
+
+    def publish_marker(self, t_ns: int, q):
+        """The dither marker of sample k: u around q^_k = q_k - u(tau_k) (module docstring)."""
+        centre, _ = transformed(self.law, self.law.mu, 0.0, common.sample_index(t_ns, self.h) * self.h, q,
+                                np.zeros(2))
+        self.marker_pub.publish(visual.dither_marker(t_ns, self.curve + centre))
 
 
 def main(args=None) -> int:

@@ -17,45 +17,34 @@ Publishes
     along y (``info.origin``, ``info.resolution``, ``info.width``, ``info.height``).
 ``field_map_scale`` (std_msgs/Float64MultiArray, transient local)
     [v_min, v_max]: psi_bar = v_min + cell (v_max - v_min) / 100 (to half a step).
-``path`` (nav_msgs/Path)
-    the positions q_k received on ``position`` (geometry_msgs/PointStamped), one pose per
-    ``path_period`` s of simulated time, at most ``path_length`` poses (the oldest are
-    dropped), published every ``path_publish_period`` s (each message holds every pose
-    kept, so this bounds a recording: 200 s of Fig. 4 give 200 messages of at most 1000
-    poses, ~8 MB); stamped with the newest pose's t_k.
-``dither`` (visualization_msgs/Marker, LINE_STRIP, namespace ``dither``, id 0)
-    the curve dM around the current orbit centre q~_k = q_k - (mu/m) u(tau_k) +
-    eps (kappa/m) (mu/m) U(tau_k) (eq. 26, :func:`esdi_ros.core.dynamics.transformed`),
-    i.e. q~_k + (mu/m) u(tau) for ``marker_points`` values of tau; one per pose of path.
+
+The trajectory (``path``) comes from the plant and the dither curve (``dither`` marker)
+from the controller (:mod:`esdi_ros.nodes.visual`).
 
 The scenario (field, manifold, plant, controller) comes from ``scenario_file``, or else
 from the first ``--params-file`` of the command line that is a scenario (has the
 ``esdi`` section) -- ``esdi run --field-map`` passes its generated file.  The node takes
-part in the readiness handshake, so the plant waits until the map is computed and the
-position subscription is matched: the path is complete from sample 0.  It only listens
-to the loop and never changes it.
+part in the readiness handshake, so the plant starts only once the map is computed and
+published (latched).  It never changes the loop.
 """
 from __future__ import annotations
 
 import array
 import sys
-from collections import deque
 
-import numpy as np
-from geometry_msgs.msg import Point, PointStamped, Pose, PoseStamped, Quaternion, Vector3
-from nav_msgs.msg import MapMetaData, OccupancyGrid, Path
+from geometry_msgs.msg import Point, Pose, Quaternion
+from nav_msgs.msg import MapMetaData, OccupancyGrid
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
-from std_msgs.msg import ColorRGBA, Float64MultiArray, Header
-from visualization_msgs.msg import Marker
+from std_msgs.msg import Float64MultiArray, Header
 
 from ..core import landscape
-from ..core.dynamics import transformed
 from ..core.errors import ParameterError
 from . import common
 
 
-#: the topics this node publishes (``esdi run --field-map --bag`` records them)
-TOPICS = ('field_map', 'field_map_scale', 'path', 'dither')
+#: the topics this node publishes (``esdi run --field-map --bag`` records them, with the
+#: plant's path and the controller's dither marker, :data:`esdi_ros.nodes.visual.TOPICS`)
+TOPICS = ('field_map', 'field_map_scale')
 
 
 def latched_qos():
@@ -65,7 +54,7 @@ def latched_qos():
 
 
 class FieldMap(common.EsdiNode):
-    """scenario -> field_map (once); position -> path, dither (throttled)."""
+    """scenario -> field_map, field_map_scale (once, latched)."""
 
     KEY = 'field_map'
 
@@ -83,26 +72,15 @@ class FieldMap(common.EsdiNode):
             raise ParameterError(f'{sc.source}: the {sc.graph} graph has no 2-D landscape; field_map '
                                  'shows psi_bar_M of a source_seeking scenario')
         plant = sc.node('plant')
-        self.law = sc.force_law()
-        self.mass, self.damping = plant['mass'], plant['damping']
-        self.scale = self.law.mu / self.mass                    # the traced curve (mu/m) u, eq. (24)
-        field, manifold = sc.field(), self.law.manifold.scaled(self.scale)
+        law = sc.force_law()
+        field, manifold = sc.field(), law.manifold.scaled(law.mu / plant['mass'])   # traced: (mu/m) u, eq. (24)
         r = p['region']
         region = (landscape.default_region(field, manifold, plant['initial_position'])
                   if len(set(r)) == 1 else landscape.Region(*r))
         gv, w, h = landscape.map_grid(field, manifold, region, p['resolution'])
         cells, lo, hi = landscape.occupancy(gv.psi_bar)
-        self.period_ns = int(round(p['path_period'] * 1e9))
-        self.publish_ns = int(round(p['path_publish_period'] * 1e9))
-        self.poses: deque = deque(maxlen=p['path_length'])
-        self.last_ns = self.published_ns = None
-        tau = np.linspace(0.0, 2 * np.pi, p['marker_points'] + 1)
-        self.curve = self.scale * self.law.manifold.u(tau)      # closed LINE_STRIP
         self.map_pub = self.create_publisher(OccupancyGrid, 'field_map', latched_qos())
         self.scale_pub = self.create_publisher(Float64MultiArray, 'field_map_scale', latched_qos())
-        self.path_pub = self.create_publisher(Path, 'path', common.data_qos())
-        self.marker_pub = self.create_publisher(Marker, 'dither', common.data_qos())
-        self.sub = self.create_subscription(PointStamped, 'position', self.on_position, common.data_qos())
         header = Header(stamp=common.stamp_msg(0), frame_id=common.FRAME_ID)
         info = MapMetaData(map_load_time=header.stamp, resolution=float(p['resolution']), width=w, height=h,
                            origin=Pose(position=Point(x=float(region.x0), y=float(region.y0), z=0.0),
@@ -113,26 +91,6 @@ class FieldMap(common.EsdiNode):
             f'field_map: psi_bar_M of {sc.source} on [{region.x0:g}, {region.x1:g}] x [{region.y0:g}, '
             f'{region.y1:g}] m, {w} x {h} cells of {p["resolution"]:g} m ({gv.method}); occupancy 0..100 = '
             f'psi_bar {lo:.6g} .. {hi:.6g}')
-
-    def on_position(self, msg: PointStamped):
-        ns = common.stamp_ns(msg.header.stamp)
-        if self.last_ns is not None and ns - self.last_ns < self.period_ns:
-            return
-        self.last_ns = ns
-        header = Header(stamp=msg.header.stamp, frame_id=common.FRAME_ID)
-        q = np.array((msg.point.x, msg.point.y))
-        self.poses.append(PoseStamped(header=header, pose=Pose(position=Point(x=q[0], y=q[1], z=0.0),
-                                                                orientation=Quaternion(w=1.0))))
-        if self.published_ns is None or ns - self.published_ns >= self.publish_ns:
-            self.published_ns = ns
-            self.path_pub.publish(Path(header=header, poses=list(self.poses)))
-        centre, _ = transformed(self.law, self.mass, self.damping, ns * 1e-9, q, np.zeros(2))
-        pts = self.curve + centre
-        self.marker_pub.publish(Marker(
-            header=header, ns='dither', id=0, type=Marker.LINE_STRIP, action=Marker.ADD,
-            pose=Pose(orientation=Quaternion(w=1.0)), scale=Vector3(x=0.04, y=0.0, z=0.0),
-            color=ColorRGBA(r=1.0, g=0.5, b=0.05, a=1.0), frame_locked=False,
-            points=[Point(x=float(a), y=float(b), z=0.0) for a, b in pts]))
 
 
 def main(args=None) -> int:

@@ -7,6 +7,13 @@ Each step is one call of :class:`esdi_ros.core.digital.PlantStep` (exact under t
 zero-order-held force).  The plant runs on wall-clock time; it is the only publisher
 of /clock, which the other nodes follow (``use_sim_time``).
 
+For Foxglove / RViz the plant also publishes ``path`` (nav_msgs/Path): the positions q_k, one
+pose per ``path_period`` s of simulated time (0: no path topic), at most ``path_length``
+poses (the oldest are dropped), published every ``path_publish_period`` s, stamped with
+the newest pose's t_k (:class:`esdi_ros.nodes.visual.PathBuffer`).  The message is
+built only when it is due, after the step's samples are out, so the lockstep rate does
+not notice it (README: 10 s of Fig. 4 with and without the path).
+
 Start
     The plant publishes sample 0 only when the graph is up and matched: every node in
     ``wait_for`` has sent its readiness report and all endpoints among them are matched
@@ -44,13 +51,14 @@ import time
 
 import numpy as np
 from geometry_msgs.msg import PointStamped, Vector3Stamped
+from nav_msgs.msg import Path
 from rclpy.duration import Duration
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rosgraph_msgs.msg import Clock
 
 from ..core.errors import ParameterError
 from ..core.scenario import plant_step_of
-from . import common
+from . import common, visual
 
 #: wall-clock seconds between progress lines
 PROGRESS_PERIOD = 1.0
@@ -114,6 +122,10 @@ class Plant(common.EsdiNode):
             self.vel_pub = self.create_publisher(Vector3Stamped, 'velocity', qos)
             self.input_sub = self.create_subscription(Vector3Stamped, 'force', self.on_force, qos, raw=True)
             self.data_pubs = (self.clock_pub, self.pos_pub, self.vel_pub)
+            self.path = visual.PathBuffer(p['path_period'], p['path_publish_period'], p['path_length'])
+            if self.path.enabled:
+                self.path_pub = self.create_publisher(Path, 'path', qos)
+                self.data_pubs += (self.path_pub,)
 
     # -- start ---------------------------------------------------------------------------
     def check_ready(self):
@@ -145,6 +157,10 @@ class Plant(common.EsdiNode):
         self.pos_pub.publish(common.stamped(ns, float(q[0]), float(q[1])))
         self.clock_pub.publish(common.clock(ns))
         self.vel_pub.publish(common.stamped(ns, float(v[0]), float(v[1])))
+        if self.path.enabled:
+            msg = self.path.add(ns, q[0], q[1])
+            if msg is not None:
+                self.path_pub.publish(msg)
 
     def apply(self, f):
         """One step of the state under the held input f (subclasses: their own state)."""
