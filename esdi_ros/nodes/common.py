@@ -35,6 +35,7 @@ Time stamps
 from __future__ import annotations
 
 import functools
+from collections import deque
 import math
 import os
 import re
@@ -450,6 +451,43 @@ class ReadinessMonitor:
 
 
 # --- the node base class and main ---------------------------------------------------------
+
+class StampPairing:
+    """Pairs the k-th stamped input (its t_k and whatever the node derived from it) with the
+    k-th ``signal_hp`` value, first in first out, and calls ``on_pair(stamped, y_hp)``.
+
+    Both topics are reliable and ordered with one message per sample, so the pairs are exact
+    in lockstep, and in realtime while the signal lags the stamps by fewer than
+    :data:`DATA_DEPTH` samples; beyond that the oldest stamps are dropped with one warning.
+    Used by the ``controller`` (position stamps) and the ``es_controller`` (state stamps).
+    """
+
+    def __init__(self, node, on_pair, stamp_topic: str):
+        self.node, self.on_pair, self.stamp_topic = node, on_pair, stamp_topic
+        self.stamps: deque = deque()
+        self.signals: deque = deque()
+        self.samples = 0
+        self.dropped = 0
+
+    def stamp(self, item):
+        self.stamps.append(item)
+        if len(self.stamps) > DATA_DEPTH:
+            self.stamps.popleft()
+            self.dropped += 1
+            if self.dropped == 1:
+                self.node.get_logger().warning(f'signal_hp lags {self.stamp_topic} by more than {DATA_DEPTH} '
+                                               'samples: dropping the oldest stamps')
+        self._drain()
+
+    def signal(self, y_hp: float):
+        self.signals.append(y_hp)
+        self._drain()
+
+    def _drain(self):
+        while self.stamps and self.signals:
+            self.on_pair(self.stamps.popleft(), self.signals.popleft())
+            self.samples += 1
+
 
 class EsdiNode(Node):
     """Base class of the esdi_ros nodes, created with the default name ``KEY``

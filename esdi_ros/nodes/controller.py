@@ -57,10 +57,7 @@ class Controller(common.EsdiNode):
     def build(self, p):
         self.h = 1.0 / p['sample_rate']
         self.law = force_law_of(p, self.h)
-        self.stamps: deque = deque()
-        self.signals: deque = deque()
-        self.samples = 0
-        self.dropped = 0
+        self.pairs = common.StampPairing(self, self.on_pair, 'position')
         self.pub = self.create_publisher(Vector3Stamped, 'force', common.data_qos())
         self.pos_sub = self.create_subscription(PointStamped, 'position', self.on_position, common.data_qos(),
                                                 raw=True)
@@ -76,30 +73,20 @@ class Controller(common.EsdiNode):
         t_ns, x, y, _ = common.read_stamped(data)
         if self.marker_due.due(t_ns):
             self.markers.append((t_ns, np.array((x, y))))
-        self.stamps.append((t_ns, self.law.terms(common.sample_index(t_ns, self.h) * self.h)))
-        if len(self.stamps) > common.DATA_DEPTH:
-            self.stamps.popleft()
-            self.dropped += 1
-            if self.dropped == 1:
-                self.get_logger().warning(f'signal_hp lags position by more than {common.DATA_DEPTH} samples: '
-                                          'dropping the oldest stamps')
-        self._pair()
+        self.pairs.stamp((t_ns, self.law.terms(common.sample_index(t_ns, self.h) * self.h)))
 
     @common.guarded
     def on_signal_hp(self, data: bytes):
-        self.signals.append(common.read_float64(data))
-        self._pair()
+        self.pairs.signal(common.read_float64(data))
 
-    def _pair(self):
-        while self.stamps and self.signals:
-            (t_ns, (ff, nrm)), y_hp = self.stamps.popleft(), self.signals.popleft()
-            f = self.law.combine(ff, nrm, y_hp)             # = law.force(t_k, y_hp)
-            self.pub.publish(common.stamped(t_ns, float(f[0]), float(f[1])))
-            self.samples += 1
-            while self.markers and self.markers[0][0] < t_ns:     # its stamp was dropped (realtime lag)
-                self.markers.popleft()
-            if self.markers and self.markers[0][0] == t_ns:
-                self.publish_marker(*self.markers.popleft())
+    def on_pair(self, stamped, y_hp: float):
+        t_ns, (ff, nrm) = stamped
+        f = self.law.combine(ff, nrm, y_hp)                 # = law.force(t_k, y_hp)
+        self.pub.publish(common.stamped(t_ns, float(f[0]), float(f[1])))
+        while self.markers and self.markers[0][0] < t_ns:         # its stamp was dropped (realtime lag)
+            self.markers.popleft()
+        if self.markers and self.markers[0][0] == t_ns:
+            self.publish_marker(*self.markers.popleft())
 
     def publish_marker(self, t_ns: int, q):
         """The dither marker of sample k: u around q^_k = q_k - u(tau_k) (module docstring)."""

@@ -22,7 +22,6 @@ Publishers keep :data:`esdi_ros.nodes.siso_plant.RECORD_DEPTH` samples (see ther
 from __future__ import annotations
 
 import sys
-from collections import deque
 
 from geometry_msgs.msg import PointStamped
 from std_msgs.msg import Float64
@@ -42,9 +41,7 @@ class EsController(common.EsdiNode):
         decay_rate = p['epsilon'] ** 2 if p['amplitude_decay'] else 0.0
         self.es = EsControllerStep(p['epsilon'], p['omega_l'], p['k'], self.h, decay_rate)
         self.theta_hat, self.xi, self.a = float(p['theta_hat0']), float(p['xi0']), float(p['amplitude'])
-        self.stamps: deque = deque()
-        self.signals: deque = deque()
-        self.samples = 0
+        self.pairs = common.StampPairing(self, self.on_pair, 'state')
         qos, out = common.data_qos(), publisher_qos()
         self.theta_pub = self.create_publisher(Float64, 'theta', out)
         self.theta_hat_pub = self.create_publisher(Float64, 'theta_hat', out)
@@ -54,24 +51,19 @@ class EsController(common.EsdiNode):
 
     @common.guarded
     def on_state(self, data: bytes):
-        self.stamps.append(common.read_stamped(data)[0])
-        self._pair()
+        self.pairs.stamp(common.read_stamped(data)[0])
 
     @common.guarded
     def on_signal_hp(self, data: bytes):
-        self.signals.append(common.read_float64(data))
-        self._pair()
+        self.pairs.signal(common.read_float64(data))
 
-    def _pair(self):
-        while self.stamps and self.signals:
-            t_ns, y_hp = self.stamps.popleft(), self.signals.popleft()
-            t = common.sample_index(t_ns, self.h) * self.h
-            th, a = self.theta_hat, self.a
-            self.theta_pub.publish(common.float64(float(self.es.theta(t, th, a))))
-            self.theta_hat_pub.publish(common.float64(th))
-            self.amplitude_pub.publish(common.float64(a))
-            self.theta_hat, self.xi, self.a = (float(v) for v in self.es(t, th, self.xi, a, y_hp))
-            self.samples += 1
+    def on_pair(self, t_ns: int, y_hp: float):
+        t = common.sample_index(t_ns, self.h) * self.h
+        th, a = self.theta_hat, self.a
+        self.theta_pub.publish(common.float64(float(self.es.theta(t, th, a))))
+        self.theta_hat_pub.publish(common.float64(th))
+        self.amplitude_pub.publish(common.float64(a))
+        self.theta_hat, self.xi, self.a = (float(v) for v in self.es(t, th, self.xi, a, y_hp))
 
 
 def main(args=None) -> int:
