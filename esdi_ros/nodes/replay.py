@@ -155,6 +155,7 @@ class Replay(Node):
                     self.get_logger().info(f'round {rep.rounds} played')
             if not self.p['loop']:
                 break
+        rep.stopped = rep.stopped or stop.is_set()      # also a stop that came between two rounds
         rep.wall_s = time.monotonic() - t_begin
         return rep
 
