@@ -60,10 +60,10 @@ class Problem:
             self.decaying = bool(c['amplitude_decay'])
             self.manifold = None
         else:
-            plant, ctrl = sc.node('plant'), sc.node('controller')
+            plant = sc.node('plant')
             m = sc.manifold()
-            self.ratio = ctrl['mu'] / plant['mass']
-            self.base = m.scaled(self.ratio) if self.ratio != 1.0 else m        # eq. (24)
+            self.ratio = sc.mass_ratio()
+            self.base = sc.traced_manifold()                                   # eq. (24)
             self.manifold = self.base
             self.is_disk = m.kind == 'disk'
             self.size = float(self.base.extent) if self.is_disk else 1.0

@@ -73,7 +73,7 @@ def plot_run(run, out, grid: int = 120, dpi: int = 130, report: dict | None = No
     pos = run['position']
     q, t = pos.values[:, :2], pos.t
     field = sc.field()
-    manifold = checks.traced_manifold(sc)
+    manifold = sc.traced_manifold()
     gmax = np.asarray(report['global_maximum'])
     centre = np.asarray(report['centre'])
     local = np.asarray(report['local_maximum_psi_bar'])

@@ -122,11 +122,6 @@ def topic_check(series, h: float) -> TopicCheck:
                       dup, off, mism)
 
 
-def traced_manifold(sc):
-    """The region the mass's dither traces: (mu/m) u (eq. 24)."""
-    return sc.manifold().scaled(sc.node('controller')['mu'] / sc.node('plant')['mass'])
-
-
 def nearest_local_max(field, manifold, q0):
     """The local maximizer of psi_bar_M (eq. 31) that gradient ascent from q0 reaches
     (BFGS on -psi_bar with -grad psi_bar of eqs. 28-30): (point (2,), value, converged)."""
@@ -241,7 +236,7 @@ def check_run(run: Run, resim=None, tolerance: float | None = None, match_tolera
         orbit = simulate.orbit_summary(t, q, h, period, field_.global_maximizer())
     except EsdiError as err:
         raise CheckError(f'{run.path}: {err}') from None
-    manifold = traced_manifold(sc)
+    manifold = sc.traced_manifold()
     local, local_value, local_ok = nearest_local_max(field_, manifold, orbit.centre)
     gmax = np.asarray(field_.global_maximizer(), dtype=float)
     converged = bool(orbit.distance <= tolerance)

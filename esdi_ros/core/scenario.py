@@ -144,6 +144,15 @@ class Scenario:
     def manifold(self) -> manifolds.Manifold:
         return manifold_of(self.node('controller'))
 
+    def mass_ratio(self) -> float:
+        """mu / m: the controller's mass estimate over the plant's mass (eq. 23)."""
+        return self.node('controller')['mu'] / self.node('plant')['mass']
+
+    def traced_manifold(self) -> manifolds.Manifold:
+        """The region the mass's dither actually traces, (mu/m) M (eq. 24): the M of the
+        averaged system eq. (33) and of psi_bar_M for this scenario."""
+        return self.manifold().scaled(self.mass_ratio())
+
     def force_law(self) -> ForceLaw:
         return force_law_of(self.node('controller'), self.h)
 

@@ -212,11 +212,11 @@ def run_averaged(sc: Scenario, duration: float | None = None, rtol: float = 1e-8
     h = sc.h
     p0, hp, x0 = _source_seeking_setup(sc)
     law = sc.force_law()
-    s = law.mu / p0['mass']
+    s = sc.mass_ratio()
     if transform_initial:
         qt, vt = dynamics.transformed(law, p0['mass'], p0['damping'], 0.0, x0[0:2], x0[2:4])
         x0 = np.r_[qt, vt, x0[4]]
-    rhs = dynamics.averaged_rhs(sc.field(), law.manifold.scaled(s), p0['mass'], p0['damping'],
+    rhs = dynamics.averaged_rhs(sc.field(), sc.traced_manifold(), p0['mass'], p0['damping'],
                                 s * law.c, hp['omega_h'])
     t = np.arange(n + 1) * h
     sol = _solve(rhs, t, x0, 'RK45', rtol, atol)

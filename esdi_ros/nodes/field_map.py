@@ -72,8 +72,7 @@ class FieldMap(common.EsdiNode):
             raise ParameterError(f'{sc.source}: the {sc.graph} graph has no 2-D landscape; field_map '
                                  'shows psi_bar_M of a source_seeking scenario')
         plant = sc.node('plant')
-        law = sc.force_law()
-        field, manifold = sc.field(), law.manifold.scaled(law.mu / plant['mass'])   # traced: (mu/m) u, eq. (24)
+        field, manifold = sc.field(), sc.traced_manifold()                     # (mu/m) u, eq. (24)
         r = p['region']
         region = (landscape.default_region(field, manifold, plant['initial_position'])
                   if len(set(r)) == 1 else landscape.Region(*r))
