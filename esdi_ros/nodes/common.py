@@ -102,13 +102,13 @@ def ready_qos():
 
 def stamp_msg(t_ns: int):
     """builtin_interfaces/Time of t_ns (ns)."""
-    sec, nsec = divmod(int(t_ns), 1_000_000_000)
+    sec, nsec = cdr.split_ns(t_ns)
     return Time(sec=sec, nanosec=nsec)
 
 
 def stamp_ns(stamp) -> int:
     """ns of a builtin_interfaces/Time."""
-    return stamp.sec * 1_000_000_000 + stamp.nanosec
+    return cdr.join_ns(stamp.sec, stamp.nanosec)
 
 
 def stamped(t_ns: int, x: float, y: float, z: float = 0.0) -> bytes:
