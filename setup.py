@@ -9,7 +9,8 @@ from setuptools import find_packages, setup
 
 PACKAGE = 'esdi_ros'
 
-#: executable name -> module with a ``main()``; one per node plus the ``esdi`` tool.
+#: executable name -> module with a ``main()``; one per node, the ``container`` (several nodes in
+#: one process) and the ``esdi`` tool.
 EXECUTABLES = {
     'plant': 'esdi_ros.nodes.plant',
     'sensor': 'esdi_ros.nodes.sensor',
@@ -20,6 +21,7 @@ EXECUTABLES = {
     'siso_plant': 'esdi_ros.nodes.siso_plant',
     'es_controller': 'esdi_ros.nodes.es_controller',
     'field_map': 'esdi_ros.nodes.field_map',
+    'container': 'esdi_ros.nodes.container',
     'esdi': 'esdi_ros.cli',
 }
 

@@ -1,27 +1,52 @@
-"""Benchmark of the node graph (issue 3; not a test):
+"""Benchmark of the node graph (issue 3; not a test).  Prints two tables:
 
-1. lockstep: steps per second of the source-seeking graph (esdi_ros.launch, Fig. 4 a = 1)
-   and of a bare ring of four rclpy processes that only forward a std_msgs/Float64 as
-   raw bytes (the transport's own limit here), measured alternately in one run, and the
-   ratio of the medians;
-2. realtime at 200 Hz: achieved rate, timer jitter, late steps and missed slots, force age,
-   next to a bare 200 Hz timer in one process (how late this machine lets a timer be).
+1. lockstep, steps/s (median of ``--repeat`` runs of ``--steps`` steps, the cases measured
+   alternately in one run) and two ratios: to the bare 4-process ring and to the bare
+   1-process graph.  Cases (one entry each in the list of ``lockstep_cases``; a row
+   is one more entry, e.g. ``graph_rate(lock, compose='single')``):
 
-Both use the nodes' executor (EventsExecutor; ESDI_EXECUTOR=single for the
-SingleThreadedExecutor) and QoS (esdi_ros.nodes.common.data_qos).  Rates count from
-step 0 to the last step (start-up excluded).  Goals of the issue: lockstep >= 50 % of
-the ring, realtime 200 Hz with < 1 % late steps.
+   - ``bare 4-process ring``: four rclpy processes forwarding one std_msgs/Float64 as raw
+     bytes round a ring (the transport's limit between processes here);
+   - ``bare 1-process graph``: four bare rclpy nodes (plant, sensor, highpass, controller)
+     in one process on one executor with the graph's message pattern per step: /clock to
+     3 subscribers, position to 2, velocity to none; signal, eta, signal_hp; force when
+     the controller has the step's position and signal_hp -- raw subscriptions,
+     pre-serialized bytes (the transport's limit inside one process);
+   - ``graph separate``: the source-seeking graph (Fig. 4, a = 1) by esdi_ros.launch, one
+     process per node.
+
+   Goal of the issue: graph separate / bare 4-process ring >= 0.50.
+
+2. realtime, ``--realtime`` seconds per row, quiet and with 2 busy processes (``python -c
+   'while True: pass'``, started and stopped by the bench): a bare timer in one process
+   at 200 Hz (what this machine lets a timer do), and the graph (plant ``mode:
+   realtime``) at 200 Hz and 1 kHz (``/**.sample_rate=1000.0``): target and achieved
+   rate, their ratio, late_fraction ((late steps + missed slots) / slots; goal < 1 % at
+   200 Hz), the largest tick lag, and the force age in samples (mean and max; from the
+   plant's summary).
+
+Every process uses the nodes' executor (EventsExecutor, only ``spin_once``;
+ESDI_EXECUTOR=single: SingleThreadedExecutor) and QoS (reliable, volatile, keep last
+10000), the domain $ROS_DOMAIN_ID if set (else one free domain for the whole run) and
+esdi run's Fast DDS profile (50 ms heartbeats).  Rates count from step 0 to the last
+step (start-up excluded).  Tiny run: ``--steps 200 --repeat 1 --realtime 1``.
 
     .venv/bin/python bench/graph.py [--steps 4000] [--repeat 2] [--realtime 10]
 """
 from __future__ import annotations
 
 import argparse
+import contextlib
+import json
+import math
 import os
+import shutil
 import signal
 import statistics
 import subprocess
 import sys
+import tempfile
+import threading
 import time
 from pathlib import Path
 
@@ -29,18 +54,122 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 RING = 4
+DEPTH = 10000            # keep-last depth of the data topics (as the nodes)
+BUSY = 2                 # busy processes of the loaded realtime rows
+MATCH_TIMEOUT = 60.0     # s a bare process waits for its endpoints to match
+
+
+# --- what every bench process shares (its own code: no esdi_ros.nodes) -------------------------
+
+def data_qos():
+    """Reliable, volatile, keep last DEPTH: the QoS of the graph's data topics and /clock."""
+    from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=DEPTH, reliability=ReliabilityPolicy.RELIABLE,
+                      durability=DurabilityPolicy.VOLATILE)
+
+
+def make_executor():
+    """EventsExecutor (SingleThreadedExecutor with ESDI_EXECUTOR=single), as the nodes.
+    Only spin_once is used: EventsExecutor.spin() does not run timers in this rclpy."""
+    if os.environ.get('ESDI_EXECUTOR', 'events') == 'single':
+        from rclpy.executors import SingleThreadedExecutor
+        return SingleThreadedExecutor()
+    from rclpy.experimental import EventsExecutor
+    return EventsExecutor()
+
+
+def init_ros() -> threading.Event:
+    """rclpy.init without rclpy's signal handlers: SIGINT / SIGTERM set the returned flag,
+    the process leaves its spin loop and exits cleanly (exit code 0)."""
+    import rclpy
+    from rclpy.signals import SignalHandlerOptions
+    stop = threading.Event()
+
+    def handler(signum, frame):
+        stop.set()
+    signal.signal(signal.SIGINT, handler)
+    signal.signal(signal.SIGTERM, handler)
+    rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
+    return stop
+
+
+def spin_until(ex, done, stop: threading.Event, timeout: float = math.inf) -> bool:
+    """spin_once until done() (True), a stop signal or ``timeout`` s (False)."""
+    deadline = time.monotonic() + timeout
+    while not done():
+        if stop.is_set() or time.monotonic() > deadline:
+            return False
+        ex.spin_once(timeout_sec=0.05)
+    return True
+
+
+def _die_with_parent():
+    """In the child before exec: SIGTERM when the bench dies (PR_SET_PDEATHSIG)."""
+    try:
+        import ctypes
+        ctypes.CDLL(None).prctl(1, signal.SIGTERM)
+    except (OSError, AttributeError):
+        pass
+
+
+def start(args, **kw) -> subprocess.Popen:
+    """Start ``args`` (this file's arguments, or a full command if it begins with '-c')."""
+    cmd = [sys.executable] + (args if args[0] == '-c' else [__file__] + [str(a) for a in args])
+    return subprocess.Popen(cmd, stdin=subprocess.DEVNULL, preexec_fn=_die_with_parent, **kw)
+
+
+def stop(procs, grace: float = 10.0):
+    """SIGINT to every running process of ``procs``, SIGKILL after ``grace`` s."""
+    for p in procs:
+        if p.poll() is None:
+            p.send_signal(signal.SIGINT)
+    deadline = time.monotonic() + grace
+    for p in procs:
+        try:
+            p.wait(timeout=max(deadline - time.monotonic(), 0.1))
+        except subprocess.TimeoutExpired:
+            p.kill()
+            p.wait()
+
+
+def measure(args, others=(), timeout: float = 600.0) -> str:
+    """Start the processes ``others`` and then ``args`` (this file's arguments), wait for
+    ``args`` to end and return the last line it printed; every process is stopped in the end."""
+    procs = []
+    try:
+        for a in others:
+            procs.append(start(a, stdout=subprocess.DEVNULL))
+        p = start(args, stdout=subprocess.PIPE, text=True)
+        procs.append(p)
+        out, _ = p.communicate(timeout=timeout)
+        if p.returncode != 0 or not out.strip():
+            raise RuntimeError(f'bench/graph.py {" ".join(map(str, args))}: exit code {p.returncode}')
+        return out.strip().splitlines()[-1]
+    finally:
+        stop(procs)
+
+
+@contextlib.contextmanager
+def busy(n: int):
+    """``n`` processes that only burn CPU, for as long as the block runs."""
+    procs = []
+    try:
+        procs = [start(['-c', 'while True: pass'], stderr=subprocess.DEVNULL) for _ in range(n)]
+        yield
+    finally:
+        stop(procs, grace=2.0)
 
 
 def ring_node(role: int, steps: int) -> int:
-    """One process of the bare ring: role 0 starts and times ``steps`` round trips."""
+    """One process of the bare ring: role 0 starts and times ``steps`` round trips and
+    prints the steps/s; the others forward until SIGINT."""
     import rclpy
+    from rclpy.serialization import serialize_message
     from std_msgs.msg import Float64
 
-    from esdi_ros.nodes import common
-    signal.signal(signal.SIGINT, common._quiet_sigint)       # the nodes' quiet stop
-    rclpy.init()
+    stop = init_ros()
     node = rclpy.create_node(f'ring{role}')
-    qos = common.data_qos()
+    qos = data_qos()
     pub = node.create_publisher(Float64, f'ring{role}', qos)
     state = {'k': 0, 'done': False}
 
@@ -54,34 +183,124 @@ def ring_node(role: int, steps: int) -> int:
         pub.publish(msg)
 
     sub = node.create_subscription(Float64, f'ring{(role - 1) % RING}', forward, qos, raw=True)
-    ex = common.make_executor()
+    ex = make_executor()
     ex.add_node(node)
-    if role == 0:                                 # start when the ring is closed (both ends matched)
-        while pub.get_subscription_count() < 1 or sub.get_publisher_count() < 1:
-            ex.spin_once(timeout_sec=0.05)
-        time.sleep(1.0)                           # let the other links match too
-        state['t0'] = time.monotonic()
-        pub.publish(common.float64(1.0))
+    code = 0
     try:
-        common.spin(node, lambda: state['done'], ex)
+        if role == 0:                             # start when the ring is closed (both ends matched)
+            if not spin_until(ex, lambda: pub.get_subscription_count() >= 1 and sub.get_publisher_count() >= 1,
+                              stop, MATCH_TIMEOUT):
+                return 1
+            t = time.monotonic() + 1.0            # let the other links match too
+            spin_until(ex, lambda: time.monotonic() > t, stop)
+            state['t0'] = time.monotonic()
+            pub.publish(serialize_message(Float64(data=1.0)))
+            code = 0 if spin_until(ex, lambda: state['done'], stop) else 1
+        else:
+            spin_until(ex, lambda: False, stop)
     finally:
+        ex.shutdown()
         node.destroy_node()
         rclpy.try_shutdown()
-    return 0
+    return code
 
 
-def timer_node(seconds: float) -> int:
-    """A bare 200 Hz timer on the nodes' executor in one process: how often this machine
-    lets a tick come late (> half a period after its slot) or skips it."""
-    import json
+def bare_graph_node(steps: int) -> int:
+    """The bare 1-process graph: four rclpy nodes on one executor with the graph's
+    messages per step (module docstring), raw; prints the steps/s of ``steps`` steps."""
+    import rclpy
+    from geometry_msgs.msg import PointStamped, Vector3Stamped
+    from rclpy.serialization import serialize_message
+    from rosgraph_msgs.msg import Clock
+    from std_msgs.msg import Float64, Header
 
+    stop = init_ros()
+    qos = data_qos()
+    plant, sensor, highpass, controller = (rclpy.create_node(n) for n in ('plant', 'sensor', 'highpass', 'controller'))
+    header = Header(frame_id='world')
+    clock_b = serialize_message(Clock())
+    point_b = serialize_message(PointStamped(header=header))
+    vector_b = serialize_message(Vector3Stamped(header=header))
+    float_b = serialize_message(Float64(data=1.0))
+    state = {'k': 0, 'positions': 0, 'hp': 0, 'forces': 0, 't1': None}
+
+    clock_pub = plant.create_publisher(Clock, '/clock', qos)
+    position_pub = plant.create_publisher(PointStamped, 'position', qos)
+    velocity_pub = plant.create_publisher(Vector3Stamped, 'velocity', qos)
+    signal_pub = sensor.create_publisher(Float64, 'signal', qos)
+    eta_pub = highpass.create_publisher(Float64, 'eta', qos)
+    hp_pub = highpass.create_publisher(Float64, 'signal_hp', qos)
+    force_pub = controller.create_publisher(Vector3Stamped, 'force', qos)
+
+    def plant_step():
+        clock_pub.publish(clock_b)
+        position_pub.publish(point_b)
+        velocity_pub.publish(vector_b)
+
+    def on_force(_):
+        state['k'] += 1
+        if state['k'] >= steps:
+            state['t1'] = time.monotonic()
+        else:
+            plant_step()
+
+    def on_signal(_):
+        eta_pub.publish(float_b)
+        hp_pub.publish(float_b)
+
+    def pair():                                   # the controller: a force per (position, signal_hp)
+        if min(state['positions'], state['hp']) > state['forces']:
+            state['forces'] += 1
+            force_pub.publish(vector_b)
+
+    def on_position(_):
+        state['positions'] += 1
+        pair()
+
+    def on_hp(_):
+        state['hp'] += 1
+        pair()
+
+    subs = [plant.create_subscription(Vector3Stamped, 'force', on_force, qos, raw=True),
+            sensor.create_subscription(PointStamped, 'position', lambda _: signal_pub.publish(float_b), qos, raw=True),
+            highpass.create_subscription(Float64, 'signal', on_signal, qos, raw=True),
+            controller.create_subscription(PointStamped, 'position', on_position, qos, raw=True),
+            controller.create_subscription(Float64, 'signal_hp', on_hp, qos, raw=True)]
+    subs += [n.create_subscription(Clock, '/clock', lambda _: None, qos, raw=True) for n in (sensor, highpass, controller)]
+    readers = {clock_pub: 3, position_pub: 2, velocity_pub: 0, signal_pub: 1, eta_pub: 0, hp_pub: 1, force_pub: 1}
+
+    def matched():
+        return all(p.get_subscription_count() >= n for p, n in readers.items()) and \
+            all(s.get_publisher_count() >= 1 for s in subs)
+
+    ex = make_executor()
+    for n in (plant, sensor, highpass, controller):
+        ex.add_node(n)
+    try:
+        if not spin_until(ex, matched, stop, MATCH_TIMEOUT):
+            return 1
+        t0 = time.monotonic()
+        plant_step()
+        if not spin_until(ex, lambda: state['t1'] is not None, stop):
+            return 1
+        print(f'{steps / (state["t1"] - t0):.1f}', flush=True)
+        return 0
+    finally:
+        ex.shutdown()
+        for n in (plant, sensor, highpass, controller):
+            n.destroy_node()
+        rclpy.try_shutdown()
+
+
+def timer_node(seconds: float, rate: float) -> int:
+    """A bare timer at ``rate`` Hz on the nodes' executor in one process: how often this
+    machine lets a tick come late (> half a period after its slot) or skips it."""
     import numpy as np
     import rclpy
+    from rclpy.clock import Clock, ClockType
 
-    from esdi_ros.nodes import common
-    period = 0.005
-    signal.signal(signal.SIGINT, common._quiet_sigint)
-    rclpy.init()
+    period = 1.0 / rate
+    stop = init_ros()
     node = rclpy.create_node('timer')
     ticks = []
 
@@ -89,51 +308,81 @@ def timer_node(seconds: float) -> int:
         now = time.monotonic()
         ticks.append((now, now + timer.time_until_next_call() * 1e-9 - period))   # (when, slot time)
 
+    ex = make_executor()
+    ex.add_node(node)
     t0 = time.monotonic()
-    timer = node.create_timer(period, tick, clock=common.steady_clock())
-    common.spin(node, lambda: len(ticks) >= seconds / period)
-    node.destroy_node()
-    rclpy.try_shutdown()
+    timer = node.create_timer(period, tick, clock=Clock(clock_type=ClockType.STEADY_TIME))
+    try:
+        if not spin_until(ex, lambda: len(ticks) >= seconds / period, stop):
+            return 1
+    finally:
+        ex.shutdown()
+        node.destroy_node()
+        rclpy.try_shutdown()
     a = np.array(ticks)
     lag = a[:, 0] - a[:, 1]
-    slots = int(round((a[-1, 1] - t0) / period))
-    late, missed = int(np.sum(lag > period / 2)), max(slots - len(a), 0)
-    print(json.dumps({'late': late, 'missed': missed, 'slots': slots, 'fraction': (late + missed) / slots,
-                      'max_lag_ms': float(lag.max() * 1e3)}))
+    slots = max(int(round((a[-1, 1] - t0) / period)), len(a))
+    late, missed = int(np.sum(lag > period / 2)), slots - len(a)
+    print(json.dumps({'target_rate_hz': rate, 'achieved_rate_hz': len(a) / (a[-1, 0] - t0),
+                      'late_fraction': (late + missed) / slots, 'tick_lag_ms_max': float(lag.max() * 1e3)}))
     return 0
 
 
-def bare_timer(seconds: float) -> dict:
-    import json
-    out = subprocess.run([sys.executable, __file__, '--timer-node', str(seconds)], capture_output=True, text=True,
-                         timeout=seconds + 60, env=dict(os.environ, PYTHONPATH=str(ROOT)))
-    return json.loads(out.stdout.strip().splitlines()[-1])
+# --- the measurements (run in this process; each starts and stops its own processes) -------------
+
+def bare_timer(seconds: float, rate: float = 200.0) -> dict:
+    return json.loads(measure(['--timer-node', seconds, rate], timeout=seconds + 60))
 
 
-def bare_ring(steps: int, domain: int) -> float:
-    env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST',
-               PYTHONPATH=str(ROOT))
-    cmd = [sys.executable, __file__, '--ring-node']
-    others = [subprocess.Popen(cmd + [str(r), str(steps)], env=env, stdout=subprocess.DEVNULL)
-              for r in range(1, RING)]
-    try:
-        out = subprocess.run(cmd + ['0', str(steps)], env=env, capture_output=True, text=True, timeout=600)
-        return float(out.stdout.strip().splitlines()[-1])
-    finally:
-        for p in others:
-            p.send_signal(2)
-        for p in others:
-            try:
-                p.wait(timeout=10)
-            except subprocess.TimeoutExpired:
-                p.kill()
+def bare_ring(steps: int) -> float:
+    return float(measure(['--ring-node', 0, steps], others=[['--ring-node', r, steps] for r in range(1, RING)]))
 
 
-def graph(sc, **kw) -> dict:
+def bare_graph(steps: int) -> float:
+    return float(measure(['--bare-graph-node', steps]))
+
+
+def graph_summary(sc, compose=None) -> dict:
+    """The plant's summary of one run of ``sc``'s graph (esdi_ros.launch), on $ROS_DOMAIN_ID."""
     from esdi_ros import launch
-    res = launch.run_graph(sc, progress=False, **kw)
-    res.check()
-    return res.summary
+    kw = {} if compose is None else {'compose': compose}
+    run_dir = tempfile.mkdtemp(prefix='esdi_bench_run_')
+    with launch.Graph(sc, run_dir=run_dir, progress=False, **kw) as g:
+        summary = g.run().check().summary        # a failure keeps run_dir (its logs) and names it
+    shutil.rmtree(run_dir, ignore_errors=True)
+    return summary
+
+
+def graph_rate(sc, compose=None) -> float:
+    return graph_summary(sc, compose)['steps_per_s']
+
+
+def lockstep_cases(sc, steps: int) -> list:
+    """(label, function returning steps/s): one entry per measured configuration."""
+    lock = sc.with_values('plant', duration=steps * sc.h, mode='lockstep')
+    return [
+        ('bare 4-process ring', lambda: bare_ring(steps)),
+        ('bare 1-process graph', lambda: bare_graph(steps)),
+        ('graph separate', lambda: graph_rate(lock)),
+    ]
+
+
+def realtime_cases(sc, seconds: float) -> list:
+    """(label, busy processes, function returning a dict of the realtime columns)."""
+    rt = sc.with_values('plant', duration=seconds, mode='realtime', real_time_factor=1.0)
+    rt1k = rt.with_overrides(['/**.sample_rate=1000.0'])
+    return [
+        ('bare timer 200 Hz', 0, lambda: bare_timer(seconds, 200.0)),
+        (f'bare timer 200 Hz, {BUSY} busy', BUSY, lambda: bare_timer(seconds, 200.0)),
+        ('graph 200 Hz', 0, lambda: graph_summary(rt)),
+        (f'graph 200 Hz, {BUSY} busy', BUSY, lambda: graph_summary(rt)),
+        ('graph 1 kHz', 0, lambda: graph_summary(rt1k)),
+        (f'graph 1 kHz, {BUSY} busy', BUSY, lambda: graph_summary(rt1k)),
+    ]
+
+
+def _num(x, fmt: str) -> str:
+    return '-' if x is None else format(x, fmt)
 
 
 def main(argv=None) -> int:
@@ -141,45 +390,72 @@ def main(argv=None) -> int:
     ap.add_argument('--steps', type=int, default=4000, help='lockstep steps per measurement (default 4000)')
     ap.add_argument('--repeat', type=int, default=2, help='alternating measurements of each (default 2)')
     ap.add_argument('--realtime', type=float, default=10.0, metavar='SECONDS',
-                    help='simulated (= wall) seconds of the realtime run at 200 Hz (default 10; 0: skip)')
+                    help='wall (= simulated) seconds of each realtime row (default 10; 0: skip)')
     ap.add_argument('--ring-node', nargs=2, type=int, help=argparse.SUPPRESS)
-    ap.add_argument('--timer-node', type=float, help=argparse.SUPPRESS)
+    ap.add_argument('--bare-graph-node', type=int, help=argparse.SUPPRESS)
+    ap.add_argument('--timer-node', nargs=2, type=float, help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
     if args.ring_node:
         return ring_node(*args.ring_node)
+    if args.bare_graph_node:
+        return bare_graph_node(args.bare_graph_node)
     if args.timer_node:
-        return timer_node(args.timer_node)
+        return timer_node(*args.timer_node)
+    if args.steps < 1 or args.repeat < 1 or args.realtime < 0:
+        ap.error('--steps and --repeat must be >= 1, --realtime >= 0')
+
+    def on_term(signum, frame):                   # SIGTERM: run the finally blocks (stop the children)
+        raise SystemExit(128 + signum)
+    signal.signal(signal.SIGTERM, on_term)
 
     from esdi_ros import launch
     from esdi_ros.core import scenario
     sc = scenario.load(ROOT / 'config' / 'fig4_disk_a1.yaml')
-    h = sc.h
-    lock = sc.with_values('plant', duration=args.steps * h, mode='lockstep')
-    domain = launch.choose_domain_id(None, env={})
+    domain = launch.choose_domain_id(None)        # $ROS_DOMAIN_ID if set: every process of the bench uses it
+    os.environ['ROS_DOMAIN_ID'] = str(domain)
+    os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+    os.environ['PYTHONPATH'] = os.pathsep.join([str(ROOT)] + [x for x in [os.environ.get('PYTHONPATH')] if x])
+    work = Path(tempfile.mkdtemp(prefix='esdi_bench_graph_'))
+    if not os.environ.get('FASTRTPS_DEFAULT_PROFILES_FILE'):   # the bare cases get esdi run's profile too
+        (work / 'fastdds.xml').write_text(launch.FASTDDS_PROFILE)
+        os.environ['FASTRTPS_DEFAULT_PROFILES_FILE'] = str(work / 'fastdds.xml')
     print(f'bench/graph.py: executor {os.environ.get("ESDI_EXECUTOR", "events")}, {os.cpu_count()} CPUs, '
           f'load average {os.getloadavg()[0]:.2f}, ROS_DOMAIN_ID {domain}', flush=True)
-    rings, graphs = [], []
-    for i in range(args.repeat):
-        rings.append(bare_ring(args.steps, domain))
-        print(f'  bare 4-process ring  {rings[-1]:8.1f} steps/s', flush=True)
-        graphs.append(graph(lock, domain_id=domain)['steps_per_s'])
-        print(f'  node graph lockstep  {graphs[-1]:8.1f} steps/s', flush=True)
-    ring, g = statistics.median(rings), statistics.median(graphs)
-    print(f'lockstep: graph {g:.1f} steps/s, bare ring {ring:.1f} steps/s, ratio {g / ring:.2f} '
-          f'(goal >= 0.50; medians of {args.repeat}, {args.steps} steps each)')
-    if args.realtime > 0:
-        b = bare_timer(args.realtime)
-        print(f"bare 200 Hz timer (one process, no messages): {b['late']} late + {b['missed']} skipped of "
-              f"{b['slots']} slots ({100 * b['fraction']:.2f} %), max lag {b['max_lag_ms']:.2f} ms: what this "
-              "machine allows now")
-        rt = sc.with_values('plant', duration=args.realtime, mode='realtime', real_time_factor=1.0)
-        s = graph(rt, domain_id=domain)
-        print(f"realtime: {s['achieved_rate_hz']:.2f} of {s['target_rate_hz']:g} Hz over {s['wall_s']:.2f} s, "
-              f"{s['late_steps']} late + {s['missed_slots']} missed slots of {s['steps']} steps "
-              f"({100 * s['late_fraction']:.2f} %, goal < 1 %), jitter {s['tick_jitter_ms']:.3f} ms "
-              f"(max lag {s['tick_lag_ms_max']:.2f} ms), {s['stale_steps']} steps with an older force "
-              f"(max age {s['force_age_max_samples']} samples), round trip {s['round_trip_ms_mean']:.2f} ms mean "
-              f"/ {s['round_trip_ms_max']:.2f} ms max")
+    try:
+        cases = lockstep_cases(sc, args.steps)
+        rates = {label: [] for label, _ in cases}
+        for i in range(args.repeat):
+            for label, fn in cases:
+                rates[label].append(fn())
+                print(f'  run {i + 1}/{args.repeat}: {label} {rates[label][-1]:.1f} steps/s', file=sys.stderr,
+                      flush=True)
+        med = {label: statistics.median(r) for label, r in rates.items()}
+        ring, one = med['bare 4-process ring'], med['bare 1-process graph']
+        print(f'lockstep: {args.steps} steps per run, median of {args.repeat} run(s)')
+        print(f'  {"case":30s} {"steps/s":>9s} {"ratio to ring":>14s} {"ratio to 1-process":>19s}')
+        for label, r in med.items():
+            print(f'  {label:30s} {r:9.1f} {r / ring:14.2f} {r / one:19.2f}')
+        g = med['graph separate'] / ring
+        print(f'  goal: graph separate / bare 4-process ring = {g:.2f} (>= 0.50: {"met" if g >= 0.5 else "NOT met"})',
+              flush=True)
+
+        if args.realtime > 0:
+            rows = []
+            for label, n, fn in realtime_cases(sc, args.realtime):
+                with busy(n):
+                    rows.append((label, fn()))
+                print(f'  {label}: late_fraction {rows[-1][1]["late_fraction"]:.4f}', file=sys.stderr, flush=True)
+            print(f'realtime: {args.realtime:g} s per row; busy = processes running "while True: pass"; '
+                  'goal: late_fraction < 0.01 at 200 Hz')
+            print(f'  {"case":30s} {"target Hz":>9s} {"achieved Hz":>11s} {"ratio":>6s} {"late_fraction":>13s} '
+                  f'{"max lag ms":>10s} {"force_age_mean":>14s} {"force_age_max":>13s}')
+            for label, s in rows:
+                print(f'  {label:30s} {s["target_rate_hz"]:9.1f} {s["achieved_rate_hz"]:11.1f} '
+                      f'{s["achieved_rate_hz"] / s["target_rate_hz"]:6.3f} {s["late_fraction"]:13.4f} '
+                      f'{s["tick_lag_ms_max"]:10.2f} {_num(s.get("force_age_mean_samples"), "14.3f"):>14s} '
+                      f'{_num(s.get("force_age_max_samples"), "13d"):>13s}')
+    finally:
+        shutil.rmtree(work, ignore_errors=True)
     print(f'load average at the end {os.getloadavg()[0]:.2f}')
     return 0
 

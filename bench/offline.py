@@ -10,11 +10,16 @@ Section 4.3, h = 1/200 s):
 2. a batch of 10 000 initial conditions (a 100 x 100 grid on [-10, 10]^2, the basin-map
    use case) by ``simulate.run_batch``, in trajectory-steps per second.
 
+Prints a table with one row per method (time in s, steps/s, time as a multiple of the
+fast digital loop's = the ratio, the final orbit centre), the batch row
+(trajectory-steps/s) and whether the goals are met.
+
 Goals (issue 2): the single digital loop >= 10x faster than RK45; the batch >= 1e7
 trajectory-steps/s on this 2-core machine.  Timings are the best of ``--repeat`` runs
-(the machine is shared; the load average is printed).
+(the machine is shared; the load average is printed).  Tiny run: ``--steps 200 --repeat 1
+--batch 16 --batch-duration 1``.
 
-    .venv/bin/python bench/offline.py [--duration 200] [--batch 10000] [--batch-duration 20]
+    .venv/bin/python bench/offline.py [--duration 200 | --steps N] [--batch 10000] [--batch-duration 20]
 """
 from __future__ import annotations
 
@@ -48,6 +53,7 @@ def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
     p.add_argument('--scenario', default=str(ROOT / 'config' / 'fig4_disk_a1.yaml'))
     p.add_argument('--duration', type=float, default=200.0, help='single-trajectory horizon (s)')
+    p.add_argument('--steps', type=int, help='single-trajectory steps (instead of --duration)')
     p.add_argument('--batch', type=int, default=10000, help='batch size (a square number)')
     p.add_argument('--batch-duration', type=float, default=20.0, help='batch horizon (s)')
     p.add_argument('--repeat', type=int, default=3, help='timings are the best of this many runs')
@@ -55,6 +61,10 @@ def main(argv=None) -> int:
     args = p.parse_args(argv)
 
     sc = scenario.load(args.scenario)
+    if args.steps is not None:
+        args.duration = args.steps * sc.h
+    if args.duration < sc.h or args.batch < 1 or args.batch_duration < sc.h or args.repeat < 1:
+        p.error('--duration / --steps, --batch, --batch-duration and --repeat must give at least one step')
     n = int(round(args.duration / sc.h))
     rows, res = {}, {}
     t, tr = best_of(lambda: sim.run_digital(sc, args.duration), args.repeat)

@@ -19,16 +19,27 @@ If the receiver's span is not clearly longer than the publisher's, the publisher
 the limit and the receiver's rate is a lower bound (flagged).  The machine is shared:
 best of ``--repeat`` runs, load average printed.
 
-    .venv/bin/python bench/recorder.py [--steps 20000] [--repeat 2]
+Prints one row per case (msgs/s, the span in s, messages lost, the publisher's span,
+and "publisher-bound" when that flag applies), the ratios recorder / mcap only and
+recorder / bare subscriber, and the bag size per simulated minute (from a bag of
+``--size-seconds`` simulated s, default 60; in MB and B/message).  The processes use
+$ROS_DOMAIN_ID if set (else one free domain for the run) and esdi run's Fast DDS profile
+(50 ms heartbeats; with the default 3 s a sample lost in transit costs ~3 s of span);
+each is stopped in the end (SIGINT, SIGKILL after a timeout).  Tiny run: ``--steps 200
+--repeat 1 --size-seconds 2``.
+
+    .venv/bin/python bench/recorder.py [--steps 20000] [--repeat 2] [--size-seconds 60]
 """
 from __future__ import annotations
 
 import argparse
+import importlib
 import json
 import os
 import pathlib
 import random
 import shutil
+import signal
 import subprocess
 import sys
 import tempfile
@@ -37,16 +48,72 @@ import time
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from esdi_ros.core import bag, scenario, simulate  # noqa: E402
+# esdi_ros.core is imported where it is used: the publisher and counter processes need none of it
 
 BIN = pathlib.Path(sys.executable).parent
 
 
+def message_class(type_name: str):
+    """The Python message class of 'pkg/msg/Type'."""
+    pkg, ns, name = type_name.split('/')
+    return getattr(importlib.import_module(f'{pkg}.{ns}'), name)
+
+
+def make_executor():
+    """EventsExecutor (SingleThreadedExecutor with ESDI_EXECUTOR=single), as the nodes;
+    only its spin_once is used."""
+    if os.environ.get('ESDI_EXECUTOR', 'events') == 'single':
+        from rclpy.executors import SingleThreadedExecutor
+        return SingleThreadedExecutor()
+    from rclpy.experimental import EventsExecutor
+    return EventsExecutor()
+
+
+def init_ros():
+    """rclpy.init without rclpy's signal handlers: SIGINT / SIGTERM set the returned flag."""
+    import threading
+
+    import rclpy
+    from rclpy.signals import SignalHandlerOptions
+    stop = threading.Event()
+
+    def handler(signum, frame):
+        stop.set()
+    signal.signal(signal.SIGINT, handler)
+    signal.signal(signal.SIGTERM, handler)
+    rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
+    return stop
+
+
+def _die_with_parent():
+    """In the child before exec: SIGTERM when the bench dies (PR_SET_PDEATHSIG)."""
+    try:
+        import ctypes
+        ctypes.CDLL(None).prctl(1, signal.SIGTERM)
+    except (OSError, AttributeError):
+        pass
+
+
+def stop_all(procs, grace: float = 30.0):
+    """SIGINT to every running process of ``procs``, SIGKILL after ``grace`` s."""
+    for p in procs:
+        if p.poll() is None:
+            p.send_signal(signal.SIGINT)
+    deadline = time.monotonic() + grace
+    for p in procs:
+        try:
+            p.wait(timeout=max(deadline - time.monotonic(), 0.1))
+        except subprocess.TimeoutExpired:
+            p.kill()
+            p.wait()
+
+
 def messages(steps: int):
     """(topic, log_time, bytes) of `steps` samples of Fig. 4, in the graph's order."""
+    from esdi_ros.core import bag, recording, scenario, simulate
     sc = scenario.load(ROOT / 'config' / 'fig4_disk_a1.yaml', [f'plant.duration={steps / 200.0!r}'])
     tmp = pathlib.Path(tempfile.mkdtemp()) / 'src'
-    bag.write_trajectory(tmp, simulate.run_digital(sc))
+    recording.write_trajectory(tmp, simulate.run_digital(sc))
     r = bag.BagReader(tmp)
     out = [(m.topic, m.log_time, m.data) for m in r.messages()]
     types = {t: i.type for t, i in r.topics.items()}
@@ -55,6 +122,7 @@ def messages(steps: int):
 
 
 def mcap_only(msgs, types, workdir):
+    from esdi_ros.core import bag
     path = workdir / f'mcap_only_{random.randrange(1 << 30)}'
     t0 = time.perf_counter()
     with bag.BagWriter(path) as w:
@@ -77,17 +145,16 @@ def _publisher(dump, types_json):
     from rclpy.node import Node
     from rclpy.qos import QoSProfile, ReliabilityPolicy
 
-    from esdi_ros.nodes.recorder import message_class
     types = json.loads(types_json)
     with open(dump, 'rb') as fh:
         msgs = pickle.load(fh)
-    rclpy.init()
+    stop = init_ros()
     node = Node('bench_publisher')
     qos = QoSProfile(depth=len(msgs), reliability=ReliabilityPolicy.RELIABLE)
     pubs = {t: node.create_publisher(message_class(ty), t, qos) for t, ty in types.items()}
     deadline = time.monotonic() + 60
     while min(p.get_subscription_count() for p in pubs.values()) < 1:
-        if time.monotonic() > deadline:
+        if time.monotonic() > deadline or stop.is_set():
             sys.exit('bench publisher: no subscriber')
         time.sleep(0.01)
     time.sleep(1.0)                                    # let every endpoint match both ways
@@ -108,10 +175,8 @@ def _counter(types_json, expected):
     from rclpy.node import Node
     from rclpy.qos import QoSProfile, ReliabilityPolicy
 
-    from esdi_ros.nodes import common
-    from esdi_ros.nodes.recorder import message_class
     types = json.loads(types_json)
-    rclpy.init()
+    stop = init_ros()
     node = Node('bench_counter')
     state = {'n': 0, 'first': None, 'last': None}
 
@@ -124,59 +189,81 @@ def _counter(types_json, expected):
     qos = QoSProfile(depth=expected, reliability=ReliabilityPolicy.RELIABLE)
     for t, ty in types.items():
         node.create_subscription(message_class(ty), t, cb, qos, raw=True)
-    ex = common.make_executor()
+    ex = make_executor()
     ex.add_node(node)
     deadline = time.monotonic() + 300
-    while state['n'] < expected and time.monotonic() < deadline:
+    while state['n'] < expected and time.monotonic() < deadline and not stop.is_set():
         ex.spin_once(timeout_sec=0.1)
     print(json.dumps({'count': state['n'], 'first_ns': state['first'], 'last_ns': state['last']}), flush=True)
+    ex.shutdown()
     node.destroy_node()
     rclpy.try_shutdown()
 
 
-def _env():
+def _env(workdir):
+    """The children's environment: main() has fixed ROS_DOMAIN_ID; esdi run's Fast DDS profile."""
+    from esdi_ros import launch
     env = dict(os.environ)
-    env['ROS_DOMAIN_ID'] = str(random.randint(1, 200))
     env.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+    if not env.get('FASTRTPS_DEFAULT_PROFILES_FILE'):
+        profile = workdir / 'fastdds.xml'
+        profile.write_text(launch.FASTDDS_PROFILE)
+        env['FASTRTPS_DEFAULT_PROFILES_FILE'] = str(profile)
     return env
 
 
 def through_ros(kind, msgs, types, workdir):
     import pickle
+
+    from esdi_ros.core import bag
     dump = workdir / 'msgs.pkl'
     if not dump.exists():
         with open(dump, 'wb') as fh:
             pickle.dump(msgs, fh)
-    env = _env()
+    env = _env(workdir)
     types_json = json.dumps(types)
-    if kind == 'recorder':
-        path = workdir / f'rec_{random.randrange(1 << 30)}'
-        topics = '[' + ','.join(f"'{t}'" for t in types) + ']'
-        rx = subprocess.Popen([str(BIN / 'recorder'), '--ros-args', '-p', f'bag:={path}', '-p', f'topics:={topics}',
-                               '-p', f'queue_depth:={len(msgs)}'], env=env, stdout=subprocess.PIPE,
-                              stderr=subprocess.PIPE, text=True)
-    else:
-        rx = subprocess.Popen([sys.executable, __file__, '--counter', types_json, str(len(msgs))], env=env,
-                              stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    tx = subprocess.run([sys.executable, __file__, '--publisher', str(dump), types_json], env=env,
-                        capture_output=True, text=True, timeout=600)
-    if tx.returncode != 0:
-        rx.kill()
-        raise RuntimeError(tx.stderr)
-    pub = json.loads(tx.stdout.strip().splitlines()[-1])
-    if kind == 'recorder':
-        time.sleep(0.5)
-        rx.send_signal(2)
-        rx.communicate(timeout=120)
-        r = bag.BagReader(path)
-        arrivals = [m.publish_time for m in r.messages()]
-        count, first, last = r.message_count, min(arrivals), max(arrivals)
-        size = sum(f.stat().st_size for f in path.iterdir())
-        shutil.rmtree(path)
-    else:
-        out, _ = rx.communicate(timeout=300)
-        res = json.loads(out.strip().splitlines()[-1])
-        count, first, last, size = res['count'], res['first_ns'], res['last_ns'], None
+    log = open(workdir / f'{kind}.log', 'w')
+    procs = []
+    try:
+        if kind == 'recorder':
+            path = workdir / f'rec_{random.randrange(1 << 30)}'
+            topics = '[' + ','.join(f"'{t}'" for t in types) + ']'
+            rx = subprocess.Popen([str(BIN / 'recorder'), '--ros-args', '-p', f'bag:={path}', '-p',
+                                   f'topics:={topics}', '-p', f'queue_depth:={len(msgs)}'], env=env,
+                                  stdin=subprocess.DEVNULL, stdout=log, stderr=log, preexec_fn=_die_with_parent)
+        else:
+            rx = subprocess.Popen([sys.executable, __file__, '--counter', types_json, str(len(msgs))], env=env,
+                                  stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, stderr=log, text=True,
+                                  preexec_fn=_die_with_parent)
+        procs.append(rx)
+        tx = subprocess.Popen([sys.executable, __file__, '--publisher', str(dump), types_json], env=env,
+                              stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, stderr=log, text=True,
+                              preexec_fn=_die_with_parent)
+        procs.append(tx)
+        out, _ = tx.communicate(timeout=600)
+        if tx.returncode != 0:
+            raise RuntimeError(f'bench publisher exited with {tx.returncode}: see the log above')
+        pub = json.loads(out.strip().splitlines()[-1])
+        if kind == 'recorder':
+            time.sleep(0.5)
+            rx.send_signal(signal.SIGINT)
+            rx.wait(timeout=120)
+            r = bag.BagReader(path)
+            arrivals = [m.publish_time for m in r.messages()]
+            count, first, last = r.message_count, min(arrivals), max(arrivals)
+            size = sum(f.stat().st_size for f in path.iterdir())
+            shutil.rmtree(path)
+        else:
+            out, _ = rx.communicate(timeout=300)
+            res = json.loads(out.strip().splitlines()[-1])
+            count, first, last, size = res['count'], res['first_ns'], res['last_ns'], None
+    except BaseException:
+        log.flush()
+        sys.stderr.write((workdir / f'{kind}.log').read_text()[-3000:])
+        raise
+    finally:
+        stop_all(procs)
+        log.close()
     span = (last - first) / 1e9
     pub_span = (pub['last_ns'] - pub['first_ns']) / 1e9
     return {'messages': count, 'lost': len(msgs) - count, 'seconds': span, 'msgs_per_s': count / span,
@@ -184,20 +271,31 @@ def through_ros(kind, msgs, types, workdir):
 
 
 def bag_size_per_minute(workdir, seconds=60.0):
+    from esdi_ros.core import recording, scenario, simulate
     sc = scenario.load(ROOT / 'config' / 'fig4_disk_a1.yaml', [f'plant.duration={seconds!r}'])
     path = workdir / 'size'
-    bag.write_trajectory(path, simulate.run_digital(sc))
+    recording.write_trajectory(path, simulate.run_digital(sc))
     size = sum(f.stat().st_size for f in path.iterdir())
     shutil.rmtree(path)
     return size * 60.0 / seconds
 
 
-def main():
+def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
     ap.add_argument('--steps', type=int, default=20000, help='samples of the 7 topics (default 20000)')
     ap.add_argument('--repeat', type=int, default=2, help='best of this many runs (default 2)')
+    ap.add_argument('--size-seconds', type=float, default=60.0,
+                    help='simulated seconds of the bag whose size gives the size per minute (default 60)')
     ap.add_argument('--json', action='store_true')
-    args = ap.parse_args()
+    args = ap.parse_args(argv)
+    if args.steps < 1 or args.repeat < 1 or args.size_seconds <= 0:
+        ap.error('--steps and --repeat must be >= 1, --size-seconds > 0')
+
+    def on_term(signum, frame):                   # SIGTERM: run the finally blocks (stop the children)
+        raise SystemExit(128 + signum)
+    signal.signal(signal.SIGTERM, on_term)
+    from esdi_ros import launch
+    os.environ['ROS_DOMAIN_ID'] = str(launch.choose_domain_id(None))   # $ROS_DOMAIN_ID if set
     msgs, types = messages(args.steps)
     workdir = pathlib.Path(tempfile.mkdtemp(prefix='esdi_bench_'))
     try:
@@ -209,16 +307,16 @@ def main():
             res[name] = max(runs, key=lambda r: r['msgs_per_s'])
         res['ratio_recorder_to_mcap'] = res['recorder']['msgs_per_s'] / res['mcap_only']['msgs_per_s']
         res['ratio_recorder_to_bare_subscriber'] = res['recorder']['msgs_per_s'] / res['bare_subscriber']['msgs_per_s']
-        res['bag_bytes_per_simulated_minute'] = bag_size_per_minute(workdir)
+        res['bag_bytes_per_simulated_minute'] = bag_size_per_minute(workdir, args.size_seconds)
         res['messages_per_simulated_minute'] = 7 * 200 * 60 + 1
         res['load_average'] = os.getloadavg()
     finally:
         shutil.rmtree(workdir, ignore_errors=True)
     if args.json:
         print(json.dumps(res, indent=2))
-        return
+        return 0
     print(f'{len(msgs)} messages ({args.steps} samples x 7 topics of Fig. 4), best of {args.repeat}; '
-          f'load average {res["load_average"][0]:.2f}')
+          f'load average {res["load_average"][0]:.2f}, ROS_DOMAIN_ID {os.environ["ROS_DOMAIN_ID"]}')
     for name in ('mcap_only', 'bare_subscriber', 'recorder'):
         r = res[name]
         flag = ' (publisher-bound: a lower bound)' if r.get('publisher_bound') else ''
@@ -230,6 +328,7 @@ def main():
     mb = res['bag_bytes_per_simulated_minute'] / 1e6
     print(f'  bag size: {mb:.2f} MB per simulated minute ({res["messages_per_simulated_minute"]} messages, '
           f'{res["bag_bytes_per_simulated_minute"] / res["messages_per_simulated_minute"]:.1f} B/message)')
+    return 0
 
 
 if __name__ == '__main__':
@@ -238,4 +337,4 @@ if __name__ == '__main__':
     elif len(sys.argv) > 1 and sys.argv[1] == '--counter':
         _counter(sys.argv[2], int(sys.argv[3]))
     else:
-        main()
+        sys.exit(main())

@@ -47,7 +47,6 @@ from __future__ import annotations
 import json
 import os
 import random
-import re
 import signal
 import socket
 import subprocess
@@ -86,8 +85,6 @@ FASTDDS_PROFILE = '''<?xml version="1.0" encoding="UTF-8" ?>
 </profiles>
 '''
 
-_PROGRESS = re.compile(r': step (\d+) of (\d+), t = ([0-9.eE+-]+) s, ([0-9.]+) steps/s, ([0-9.eE+-]+) x real time')
-_SUMMARY = re.compile(r'^\S+: summary (\{.*\})\s*$')
 
 
 class NodeFailure(EsdiError):
@@ -283,6 +280,90 @@ def remove_stale_shm(files: set) -> list:
     return removed
 
 
+# --- composition ------------------------------------------------------------------------------
+
+#: the module that runs several of the package's nodes in one process (``container``)
+CONTAINER = 'esdi_ros.nodes.container'
+#: the file (in the run directory) every node appends its status events to, one JSON object
+#: a line (:mod:`esdi_ros.nodes.status`); its path reaches the nodes in this variable
+STATUS_FILE, STATUS_ENV = 'status.jsonl', 'ESDI_STATUS_FILE'
+COMPOSE_MODES = ('separate', 'single')
+
+
+def composable(spec: NodeSpec) -> bool:
+    """Whether ``spec`` is one of the package's nodes (a container can run it): no own
+    command line, module, or ros-args."""
+    from .core import graphs
+    known = {n.name for g in graphs.GRAPHS.values() for n in g.nodes} | {n.name for n in graphs.TOOL_NODES}
+    return spec.argv is None and spec.module is None and not spec.ros_args and spec.name in known
+
+
+def parse_compose(compose, sc: Scenario, extra=()) -> list:
+    """The process groups of a run: a list of tuples of node names, one per process.
+
+    ``compose``: None or ``'separate'`` (one process per node), ``'single'`` (every node
+    the package can compose -- the graph's and the extra ones such as the recorder -- in
+    one process; nodes with a command of their own run alone), or groups
+    ``'plant+sensor,highpass+controller'`` (nodes not named run alone).  Errors (one
+    line, before anything starts) for an unknown node, a node named twice, a node of
+    another graph, a node that cannot be composed."""
+    from .core import graphs
+    specs = {n: NodeSpec(n) for n in sc.nodes}
+    specs.update({x.name: x for x in extra})
+    order = list(sc.nodes[:-1]) + [x.name for x in extra] + [sc.plant_node]
+    mode = 'separate' if compose is None else str(compose).strip()
+    if mode == 'separate':
+        return [(n,) for n in order]
+    if mode == 'single':
+        together = tuple(n for n in order if composable(specs[n]))
+        return [together] + [(n,) for n in order if n not in together]
+    groups, seen = [], set()
+    for part in mode.split(','):
+        names = tuple(n.strip() for n in part.split('+'))
+        if not part.strip() or not all(names):
+            raise ParameterError(f'--compose {compose!r}: empty group or node name; expected separate, single '
+                                 'or groups like plant+sensor,highpass+controller')
+        for n in names:
+            if n in seen:
+                raise ParameterError(f'--compose {compose!r}: node {n!r} is named twice')
+            seen.add(n)
+            if n not in specs:
+                other = [g.name for g in graphs.GRAPHS.values() if n in g.node_names and g.name != sc.graph]
+                why = (f'it belongs to the {other[0]} graph, the scenario runs {sc.graph}' if other else
+                       f'no such node in this run')
+                raise ParameterError(f'--compose {compose!r}: node {n!r}: {why} (nodes: {", ".join(order)})')
+            if not composable(specs[n]):
+                raise ParameterError(f'--compose {compose!r}: node {n!r} has a command of its own and cannot '
+                                     'share a process')
+        groups.append(names)
+    return groups + [(n,) for n in order if n not in seen]
+
+
+@dataclass
+class Process:
+    """One OS process of a run: one node, or several (``container``)."""
+
+    name: str                 # the node's name, or 'a+b+c'
+    specs: list
+
+    @property
+    def nodes(self) -> list:
+        return [s.name for s in self.specs]
+
+    @property
+    def composed(self) -> bool:
+        return len(self.specs) > 1
+
+    def command(self, files: dict) -> list:
+        if not self.composed:
+            return self.specs[0].command(files[self.specs[0].name])
+        params = list(dict.fromkeys(f for s in self.specs for f in files[s.name]))
+        cmd = [sys.executable, '-m', CONTAINER, '--nodes', *self.nodes, '--ros-args']
+        for f in params:
+            cmd += ['--params-file', str(f)]
+        return cmd
+
+
 # --- the launcher --------------------------------------------------------------------------------
 
 def _signal_name(code: int) -> str:
@@ -290,18 +371,6 @@ def _signal_name(code: int) -> str:
         return signal.Signals(-code).name
     except ValueError:
         return f'signal {-code}'
-
-
-def _error_line(log: Path) -> str:
-    """The last ``<node>: error: ...`` line of a log (or '')."""
-    try:
-        lines = log.read_text(errors='replace').splitlines()
-    except OSError:
-        return ''
-    for line in reversed(lines):
-        if ': error: ' in line:
-            return line.strip()
-    return ''
 
 
 def _tail(log: Path, n: int = TAIL_LINES) -> str:
@@ -325,18 +394,61 @@ class _Terminated(Exception):
     """SIGTERM to the launcher."""
 
 
+class StatusReader:
+    """Reads the run's status file (one JSON object a line, appended by the nodes:
+    :mod:`esdi_ros.nodes.status`) as it grows: the plant's latest ``progress``, its
+    ``summary``, each node's ``error`` and ``finished`` code."""
+
+    def __init__(self, path: Path):
+        self.path = path
+        self._pos = 0
+        self._partial = b''
+        self.progress: dict = {}
+        self.summary = None
+        self.errors: dict = {}
+        self.finished: dict = {}
+
+    def poll(self):
+        try:
+            with open(self.path, 'rb') as fh:
+                fh.seek(self._pos)
+                data = fh.read()
+        except OSError:
+            return
+        self._pos += len(data)
+        lines = (self._partial + data).split(b'\n')
+        self._partial = lines.pop()
+        for line in lines:
+            try:
+                ev = json.loads(line)
+            except ValueError:
+                continue
+            kind, node = ev.get('event'), ev.get('node')
+            if kind == 'progress':
+                self.progress = ev
+            elif kind == 'summary':
+                self.summary = ev.get('summary')
+            elif kind == 'error':
+                self.errors.setdefault(node, ev.get('message', ''))
+            elif kind == 'finished':
+                self.finished[node] = ev.get('code', 0)
+
+
 class Graph:
     """The processes of one run (module docstring).  ``run()`` = ``start()`` + ``wait()``
-    with the stop sequence guaranteed; use it as a context manager to be safe too."""
+    with the stop sequence guaranteed; use it as a context manager to be safe too.
+    ``compose``: which nodes share a process (:func:`parse_compose`)."""
 
     def __init__(self, scenario: Scenario, extra=(), *, run_dir=None, domain_id=None, discovery=None,
-                 progress=None, grace: float = 5.0, finish_timeout: float = 10.0, stream=None):
+                 progress=None, grace: float = 5.0, finish_timeout: float = 10.0, stream=None, compose=None):
         self.sc = scenario
         self.extra = list(extra)
         names = [n for n in scenario.nodes] + [x.name for x in self.extra]
         dup = {n for n in names if names.count(n) > 1}
         if dup:
             raise ParameterError(f'node name {sorted(dup)[0]!r} given twice')
+        groups = parse_compose(compose, scenario, self.extra)
+        self.compose = 'separate' if compose is None else str(compose)
         self.domain_id = choose_domain_id(domain_id)
         self.discovery = discovery_range(discovery)
         self.run_dir = Path(run_dir) if run_dir else Path(tempfile.mkdtemp(prefix='esdi-run-'))
@@ -350,16 +462,30 @@ class Graph:
             scenario = scenario.with_values(plant, wait_for=waits)
         self.scenario = scenario
         self.specs = [NodeSpec(n) for n in scenario.nodes if n != plant] + self.extra + [NodeSpec(plant)]
-        self.procs: dict = {}
-        self.logs: dict = {}
+        by_name = {s.name: s for s in self.specs}
+        self.processes = [Process('+'.join(g), [by_name[n] for n in g]) for g in groups]
+        self.process_of = {n: p.name for p in self.processes for n in p.nodes}
+        self.plant_process = self.process_of[plant]
+        self.procs: dict = {}                               # process name -> Popen
+        self.logs: dict = {}                                # node name -> its process's log
         self.shm: dict = {}
-        self.summary = None
-        self.step = (0, scenario.steps, 0.0, 0.0, 0.0)    # k, N, t, steps/s, rtf
-        self._reader = None
+        self.status = StatusReader(self.run_dir / STATUS_FILE)
         self._stopping = False
         self._self_ending = {x.name for x in self.extra if x.ends_itself}
         self._stop_last = {x.name for x in self.extra if x.stop_last}
-        self.stop_log: dict = {}                            # {node: {signal name / 'exited': monotonic s}}
+        self.stop_log: dict = {}                            # {process: {signal name / 'exited': monotonic s}}
+
+    @property
+    def summary(self):
+        return self.status.summary
+
+    @property
+    def step(self) -> tuple:
+        """(k, N, t, steps/s, real-time factor) of the plant's latest progress event."""
+        self.status.poll()
+        p = self.status.progress
+        return (p.get('k', 0), p.get('n', self.scenario.steps), p.get('t', 0.0), p.get('steps_per_s', 0.0),
+                p.get('real_time_factor', 0.0))
 
     # -- start --------------------------------------------------------------------------------------
     def env(self) -> dict:
@@ -368,6 +494,7 @@ class Graph:
         env['PYTHONPATH'] = pkg_root + (os.pathsep + env['PYTHONPATH'] if env.get('PYTHONPATH') else '')
         env.update(ROS_DOMAIN_ID=str(self.domain_id), ROS_AUTOMATIC_DISCOVERY_RANGE=self.discovery,
                    PYTHONUNBUFFERED='1', RCUTILS_COLORIZED_OUTPUT='0')
+        env[STATUS_ENV] = str(self.run_dir / STATUS_FILE)
         if not env.get('FASTRTPS_DEFAULT_PROFILES_FILE'):
             env['FASTRTPS_DEFAULT_PROFILES_FILE'] = str(self.run_dir / 'fastdds.xml')
         return env
@@ -378,6 +505,7 @@ class Graph:
         main = self.run_dir / 'params.yaml'
         self.scenario.write_params_file(main)
         (self.run_dir / 'fastdds.xml').write_text(FASTDDS_PROFILE)
+        (self.run_dir / STATUS_FILE).write_bytes(b'')
         files = {}
         for spec in self.specs:
             files[spec.name] = [main]
@@ -393,27 +521,22 @@ class Graph:
         files = self.write_files()
         env = self.env()
         commands = {}
-        for spec in self.specs:
-            log = self.run_dir / f'{spec.name}.log'
-            self.logs[spec.name] = log
-            cmd = spec.command(files[spec.name])
-            commands[spec.name] = cmd
-            is_plant = spec.name == self.plant
-            fh = open(log, 'w', encoding='utf-8', buffering=1)       # line-buffered: tail -f works
-            try:
-                self.procs[spec.name] = subprocess.Popen(       # (no thread runs yet: preexec_fn is safe)
-                    cmd, env=env, stdin=subprocess.DEVNULL, start_new_session=True, preexec_fn=_die_with_parent,
-                    stdout=subprocess.PIPE if is_plant else fh, stderr=subprocess.STDOUT, text=True, bufsize=1)
-            except OSError as err:
-                fh.close()
-                self.stop()
-                raise EsdiError(f'cannot start node {spec.name!r} ({" ".join(cmd)}): {err}') from None
-            if is_plant:
-                self._reader = threading.Thread(target=self._read_plant, args=(self.procs[spec.name], fh), daemon=True)
-                self._reader.start()
-            else:
-                fh.close()
-        self._write_run_json(commands=commands)
+        for proc in self.processes:
+            log = self.run_dir / f'{proc.name}.log'
+            for n in proc.nodes:
+                self.logs[n] = log
+            cmd = proc.command(files)
+            commands[proc.name] = cmd
+            with open(log, 'w', encoding='utf-8') as fh:
+                try:
+                    self.procs[proc.name] = subprocess.Popen(  # (no thread runs yet: preexec_fn is safe)
+                        cmd, env=env, stdin=subprocess.DEVNULL, start_new_session=True,
+                        preexec_fn=_die_with_parent, stdout=fh, stderr=subprocess.STDOUT)
+                except OSError as err:
+                    self.stop()
+                    raise EsdiError(f'cannot start node {proc.name!r} ({" ".join(cmd)}): {err}') from None
+        self._write_run_json(commands=commands, compose=self.compose,
+                             processes={p.name: p.nodes for p in self.processes})
 
     def _write_run_json(self, **extra):
         info = {'scenario': self.sc.source, 'domain_id': self.domain_id, 'discovery_range': self.discovery,
@@ -423,23 +546,15 @@ class Graph:
         old.update(info)
         path.write_text(json.dumps(old, indent=1))
 
-    def _read_plant(self, proc, fh):
-        with fh:
-            for line in proc.stdout:
-                fh.write(line)
-                m = _PROGRESS.search(line)
-                if m:
-                    self.step = (int(m[1]), int(m[2]), float(m[3]), float(m[4]), float(m[5]))
-                    continue
-                m = _SUMMARY.match(line)
-                if m:
-                    try:
-                        self.summary = json.loads(m[1])
-                    except ValueError:
-                        pass
-                    fh.flush()
-
     # -- wait -----------------------------------------------------------------------------------------
+    def _plant_done(self):
+        """None while the plant runs; else its exit code (its ``finished`` event, or its
+        process's exit when it runs alone)."""
+        if self.plant in self.status.finished:
+            return self.status.finished[self.plant]
+        rc = self.procs[self.plant_process].poll()
+        return rc
+
     def wait(self) -> RunResult:
         bar = None
         if self.progress:
@@ -450,16 +565,16 @@ class Graph:
         last_shm = 0.0
         try:
             while True:
-                plant_rc = self.procs[self.plant].poll()
+                self.status.poll()
+                plant_rc = self._plant_done()
                 if plant_rc is not None:
-                    self._join_reader()
                     if plant_rc != 0:
-                        failed, message, code = self.plant, self._failure(self.plant, plant_rc), 1
+                        failed, message, code = self._failure(self.plant_process, plant_rc, node=self.plant)
                     break
-                dead = [(n, p.returncode) for n, p in self.procs.items() if n != self.plant and p.poll() is not None
-                        and not (p.returncode == 0 and n in self._self_ending)]
+                dead = [(n, p.returncode) for n, p in self.procs.items() if p.poll() is not None
+                        and not (p.returncode == 0 and set(n.split('+')) <= self._self_ending)]
                 if dead:
-                    failed, message, code = dead[0][0], self._failure(*dead[0]), 1
+                    failed, message, code = self._failure(*dead[0])
                     break
                 now = time.monotonic()
                 if now - last_shm > 1.0:
@@ -470,7 +585,7 @@ class Graph:
                     k, n, t, rate, rtf = self.step
                     bar.update(k - bar.n)
                     bar.set_postfix_str(f't = {t:.4g} s, {rtf:.3g}x real time', refresh=False)
-                time.sleep(0.1)
+                time.sleep(0.05)
             if code == 0:
                 if bar is not None:
                     bar.update(self.scenario.steps - bar.n)
@@ -481,14 +596,15 @@ class Graph:
             if bar is not None:
                 bar.close()
             self.stop()
+        self.status.poll()
         # a node that exited with an error while the others were stopped
         if code == 0:
             for n, p in self.procs.items():
-                if p.returncode not in (0, None) and n != self.plant:
-                    failed, message, code = n, self._failure(n, p.returncode, after_end=True), 1
+                if p.returncode not in (0, None) and not self._ended(n):
+                    failed, message, code = self._failure(n, p.returncode, after_end=True)
                     break
             if code == 0 and self.summary is None:
-                failed, message, code = self.plant, f"node '{self.plant}' exited without its summary line", 1
+                failed, message, code = self.plant, f"node '{self.plant}' ended without its summary", 1
         removed = self._clean_shm()
         result = RunResult(code, self.run_dir, self.domain_id, failed, message, self.summary, dict(self.logs),
                            {n: p.pid for n, p in self.procs.items()}, {n: p.returncode for n, p in self.procs.items()},
@@ -499,19 +615,38 @@ class Graph:
                              stop={n: {k: round(t - t0, 4) for k, t in d.items()} for n, d in self.stop_log.items()})
         return result
 
-    def _join_reader(self):
-        if self._reader is not None:
-            self._reader.join(timeout=5.0)
-
-    def _failure(self, name: str, rc: int, after_end: bool = False) -> str:
-        how = f'was killed by {_signal_name(rc)}' if rc < 0 else f'exited with code {rc}'
+    def _failure(self, process: str, rc: int, after_end: bool = False, node: str | None = None) -> tuple:
+        """(failed node, message, 1) for process ``process`` that ended with ``rc``: the node
+        is the one whose ``error`` event the status file has (else ``node``, else the
+        process's only node; a composed process that died without a word is named with
+        its nodes)."""
+        members = next((p.nodes for p in self.processes if p.name == process), [process])
+        erred = [n for n in members if n in self.status.errors]
+        name = erred[0] if erred else node or (members[0] if len(members) == 1 else None)
+        how = (f'was killed by {_signal_name(rc)}' if rc is not None and rc < 0 else f'exited with code {rc}')
         when = 'while the graph was stopping' if after_end else \
             f'at step {self.step[0]} of {self.scenario.steps}' if self.step[0] else 'before step 0'
-        err = _error_line(self.logs[name])
-        return f"node '{name}' {how} {when}" + (f': {err}' if err else '')
+        err = self.status.errors.get(name, '') if name else ''
+        where = f" (in process '{process}' with {', '.join(n for n in members if n != name)})" \
+            if name and len(members) > 1 else ''
+        if name is None:
+            text = f"process '{process}' (nodes {', '.join(members)}) {how} {when}"
+            name = members[0]
+        else:
+            text = f"node '{name}'{where} {'failed' if err and len(members) > 1 else how} {when}"
+        return name, text + (f': {err}' if err else ''), 1
+
+    def _ended(self, process: str) -> bool:
+        """Every node of ``process`` has reported ``finished`` with code 0 (it is exiting
+        by itself: a signal now could only race with the interpreter's exit)."""
+        return all(self.status.finished.get(n) == 0 for n in process.split('+'))
 
     def _await_self_ending(self):
-        waiting = [s.name for s in self.extra if s.ends_itself]
+        """Give the processes that end by themselves -- the plant's, when the plant runs
+        alone, and those of ``ends_itself`` nodes -- ``finish_timeout`` s to exit before
+        :meth:`stop` signals them."""
+        waiting = [p.name for p in self.processes
+                   if set(p.nodes) <= self._self_ending | {self.plant} and p.name in self.procs]
         deadline = time.monotonic() + self.finish_timeout
         while waiting and time.monotonic() < deadline:
             waiting = [n for n in waiting if self.procs[n].poll() is None]
@@ -519,21 +654,22 @@ class Graph:
 
     # -- stop -------------------------------------------------------------------------------------------
     def stop(self):
-        """Stop every running node in two rounds: first the graph's nodes, then the
-        ``stop_last`` ones (the recorder), so that these receive everything the others
-        sent (each node waits for its messages to be acknowledged before it exits).
-        Each round: SIGINT, SIGTERM after ``grace`` s, SIGKILL 2 s later.  The times
-        go into run.json (``stop``)."""
+        """Stop every running process in two rounds: first those without a ``stop_last``
+        node, then the others (the recorder's), so that these receive everything the
+        others sent (each node waits for its messages to be acknowledged before it exits;
+        a container stops its own ``stop_last`` nodes after its others).  Each round:
+        SIGINT, SIGTERM after ``grace`` s, SIGKILL 2 s later.  The times go into run.json
+        (``stop``)."""
         if self._stopping:
             return
         self._stopping = True
         old = signal.signal(signal.SIGINT, signal.SIG_IGN) if threading.current_thread() is threading.main_thread() \
             else None
         try:
-            first = [n for n in self.procs if n not in self._stop_last]
-            for names in (first, [n for n in self.procs if n in self._stop_last]):
+            last = {p.name for p in self.processes if set(p.nodes) & self._stop_last}
+            first = [n for n in self.procs if n not in last]
+            for names in (first, [n for n in self.procs if n in last]):
                 self._stop_round(names)
-            self._join_reader()
         finally:
             if old is not None:
                 signal.signal(signal.SIGINT, old)

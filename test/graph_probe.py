@@ -13,7 +13,9 @@ from geometry_msgs.msg import PointStamped, Vector3Stamped
 from rclpy.node import Node
 from std_msgs.msg import Float64
 
-from esdi_ros.nodes import common
+from esdi_ros.nodes.messages import data_qos, stamp_ns
+from esdi_ros.nodes.readiness import ReadyReporter
+from esdi_ros.nodes.runtime import spin
 
 STAMPED = {'position': PointStamped, 'velocity': Vector3Stamped, 'force': Vector3Stamped}
 PLAIN = ('signal', 'eta', 'signal_hp')
@@ -27,13 +29,13 @@ class Probe(Node):
         self.data = {t: [] for t in (*STAMPED, *PLAIN)}
         self.stamps = {t: [] for t in STAMPED}
         for topic, cls in STAMPED.items():
-            self.create_subscription(cls, topic, lambda m, t=topic: self.on_stamped(t, m), common.data_qos())
+            self.create_subscription(cls, topic, lambda m, t=topic: self.on_stamped(t, m), data_qos())
         for topic in PLAIN:
-            self.create_subscription(Float64, topic, lambda m, t=topic: self.on_plain(t, m), common.data_qos())
-        self.reporter = common.ReadyReporter(self)
+            self.create_subscription(Float64, topic, lambda m, t=topic: self.on_plain(t, m), data_qos())
+        self.reporter = ReadyReporter(self)
 
     def on_stamped(self, topic, msg):
-        self.stamps[topic].append(common.stamp_ns(msg.header.stamp))
+        self.stamps[topic].append(stamp_ns(msg.header.stamp))
         x = msg.point if topic == 'position' else msg.vector
         self.data[topic].append((x.x, x.y))
 
@@ -54,7 +56,7 @@ def main():
     rclpy.init(args=sys.argv)
     node = Probe()
     try:
-        common.spin(node, lambda: node.done)
+        spin(node, lambda: node.done)
     finally:
         node.save()
         node.destroy_node()

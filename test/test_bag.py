@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 import yaml
 
-from esdi_ros.core import bag, cdr, scenario, simulate
+from esdi_ros.core import bag, cdr, recording, scenario, simulate
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 # 2 s of Fig. 4 (a = 1): 400 samples x 7 topics; enough messages for many chunks
@@ -27,7 +27,7 @@ def traj():
 @pytest.fixture(scope='module')
 def offline_bag(traj, tmp_path_factory):
     path = tmp_path_factory.mktemp('bags') / 'fig4_a1'
-    bag.write_trajectory(path, traj, chunk_size=4096)
+    recording.write_trajectory(path, traj, chunk_size=4096)
     return path
 
 
@@ -128,7 +128,7 @@ def test_offline_bag_opens_with_rosbags_and_values_match(offline_bag, traj):
     with AnyReader([offline_bag]) as r:                    # its typestore: from the bag's msgdefs
         # one message per topic and sample, and the plant's last /clock t_N
         assert {c.topic: c.msgcount for c in r.connections} == {
-            bag.resolve_topic(rel): n + (rel == '/clock') for rel in bag.GRAPH_TOPICS}
+            recording.resolve_topic(rel): n + (rel == '/clock') for rel in recording.graph_topics('source_seeking')}
         for conn, t, raw in r.messages():
             msg = r.deserialize(raw, conn.msgtype)
             other = jazzy.deserialize_cdr(raw, conn.msgtype)      # the stock Jazzy type store
@@ -169,7 +169,7 @@ def test_offline_bag_opens_with_mcap_reader(offline_bag, traj):
              for _, ch, m, d in r.iter_decoded_messages(topics=['/position'])]
     assert np.array_equal(np.array(q)[:, 1:], traj.q)
     # the stored scenario is the run's scenario
-    sc = bag.load_scenario_yaml(att[0].data.decode(), 'x')
+    sc = recording.load_scenario_yaml(att[0].data.decode(), 'x')
     assert sc.values == traj.scenario.values
 
 
@@ -258,7 +258,7 @@ def test_sigkill_loses_at_most_the_last_chunk_and_repair_finishes_the_bag(tmp_pa
     assert _assert_prefix(r, '/clock', lambda d: cdr.leading_time_ns(d) // 5_000_000) >= n
     # one chunk is 4096 B uncompressed, ~60 B per message: at most ~70 samples lost
     assert steps - 80 <= n < steps
-    assert r.scenario_yaml == 'a: 1\n'
+    assert r.attachment('scenario.yaml') == b'a: 1\n'
     rep = bag.repair(path)
     assert rep.metadata_written and not rep.was_complete
     from mcap.reader import make_reader

@@ -18,7 +18,7 @@ import numpy as np
 import pytest
 
 from esdi_ros import cli
-from esdi_ros.core import bag, cdr, checks, landscape, scenario, simulate
+from esdi_ros.core import bag, cdr, checks, landscape, recording, scenario, simulate
 from esdi_ros.core.fields import Polynomial1D
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
@@ -64,7 +64,7 @@ def test_offline_classical_bag_opens_with_rosbags_and_mcap(offline):
     cols = {}
     with AnyReader([path]) as r:
         assert {c.topic: (c.msgtype, c.msgcount) for c in r.connections} == {
-            bag.resolve_topic(rel): (t, n + (rel == '/clock')) for rel, (t, _) in bag.TOPICS['classical_es'].items()}
+            recording.resolve_topic(rel): (t, n + (rel == '/clock')) for rel, (t, _) in recording.TOPICS['classical_es'].items()}
         for conn, t, raw in r.messages():
             cols.setdefault(conn.topic, []).append((t, r.deserialize(raw, conn.msgtype)))
     # the offline bag encodes the trajectory's own floats: equal, not just close
@@ -72,10 +72,10 @@ def test_offline_classical_bag_opens_with_rosbags_and_mcap(offline):
                      ('theta_hat', 'theta_hat'), ('amplitude', 'a')):
         assert [m.data for _, m in cols['/' + rel]] == tr.data[key].tolist(), rel
     assert [(m.point.x, m.point.y, m.point.z) for _, m in cols['/state']] == [(x1, x2, 0.0) for x1, x2 in tr.x]
-    grid = [bag.step_stamp_ns(k, 0.4) for k in range(n)]
+    grid = [recording.step_stamp_ns(k, 0.4) for k in range(n)]
     assert [t for t, _ in cols['/theta_hat']] == grid                      # log time t_k = k h
     assert [m.header.stamp.sec * 10**9 + m.header.stamp.nanosec for _, m in cols['/state']] == grid
-    assert [t for t, _ in cols['/clock']] == grid + [bag.step_stamp_ns(n, 0.4)]   # and t_N at the end
+    assert [t for t, _ in cols['/clock']] == grid + [recording.step_stamp_ns(n, 0.4)]   # and t_N at the end
     with open(path / bag.mcap_name(path), 'rb') as fh:
         mr = make_reader(fh, decoder_factories=[DecoderFactory()], validate_crcs=True)
         assert mr.get_header().profile == 'ros2' and mr.get_summary().statistics.message_count == 8 * n + 1
@@ -123,7 +123,7 @@ def test_check_messages_resimulation_and_short_runs(offline, tmp_path, capsys):
     res = r['resimulation']
     assert code == 0 and res['max_deviation_theta_hat'] == 0.0 and res['max_deviation_state'] == 0.0
     assert {rel: m['count'] for rel, m in r['messages'].items()} == {
-        rel: 6250 + (rel == '/clock') for rel in bag.TOPICS['classical_es']}
+        rel: 6250 + (rel == '/clock') for rel in recording.TOPICS['classical_es']}
     code, r = _check(capsys, path, '--scenario', CONFIG / 'fig2_a04.yaml', '--set', RATE, '--set',
                      'es_controller.k=0.0101', '--expect', 'trapped')
     assert code == 1 and r['checks']['resimulation'] is False and r['resimulation']['max_deviation_theta_hat'] > 1e-4
@@ -150,7 +150,7 @@ def test_check_messages_resimulation_and_short_runs(offline, tmp_path, capsys):
                      '--bag', str(short)]) == 0
     code, r = _check(capsys, short, '--expect', 'any')
     assert code == 0 and r['periods'] == 0 and 'shorter than one dither period' in r['notes'][0]
-    assert r['theta_hat_mean'] == pytest.approx(np.mean(bag.read_run(short)['theta_hat'].values), abs=1e-15)
+    assert r['theta_hat_mean'] == pytest.approx(np.mean(recording.read_run(short)['theta_hat'].values), abs=1e-15)
     cli.main(['check', str(short)])
     assert 'mean -0.9686 over the whole run' in capsys.readouterr().out.replace('-0.968595', '-0.9686')
 
@@ -160,7 +160,7 @@ def test_compare_and_text_report(offline, capsys):
     capsys.readouterr()
     assert cli.main(['bag', 'compare', str(offline['a04'][0]), str(offline['a07'][0]), '--json']) == 1
     res = json.loads(capsys.readouterr().out)['topics']
-    assert set(res) == set(bag.TOPICS['classical_es']) and not res['theta_hat']['passed']
+    assert set(res) == set(recording.TOPICS['classical_es']) and not res['theta_hat']['passed']
     assert res['amplitude']['max_value_difference'] == pytest.approx(0.3, abs=1e-12)
     assert cli.main(['check', str(offline['a04'][0]), '--expect', 'trapped']) == 0
     text = capsys.readouterr().out
@@ -195,7 +195,7 @@ def test_recorder_default_topics_per_graph():
         '/clock', 'position', 'velocity', 'signal', 'eta', 'signal_hp', 'force']
     assert default_topics(['/clock', 'theta'], source) == ['/clock', 'theta']       # a given list is kept
     # the types of the table are the ones the nodes publish
-    assert {t for t, _ in bag.TOPICS['classical_es'].values()} == {cdr.CLOCK, cdr.POINT_STAMPED, cdr.FLOAT64}
+    assert {t for t, _ in recording.TOPICS['classical_es'].values()} == {cdr.CLOCK, cdr.POINT_STAMPED, cdr.FLOAT64}
 
 
 # --- through the node graph ------------------------------------------------------------------
@@ -244,19 +244,19 @@ def test_ros_classical_bag_equals_the_offline_bag(ros_bag, offline):
     assert {t: (i.type, i.type_hash, i.offered_qos, i.message_count) for t, i in a.topics.items()} == \
         {t: (i.type, i.type_hash, i.offered_qos, i.message_count) for t, i in b.topics.items()}
     assert a.schema_text('/state') == b.schema_text('/state')
-    res = checks.compare_runs(bag.read_run(path), bag.read_run(ros), tolerance=1e-9)
+    res = checks.compare_runs(recording.read_run(path), recording.read_run(ros), tolerance=1e-9)
     # 1e-9: the nodes and the offline loop do the same float operations (measured <= 9e-15;
     # the fast offline loop groups a few products differently)
-    assert res['passed'] and set(res['topics']) == set(bag.TOPICS['classical_es']), res
+    assert res['passed'] and set(res['topics']) == set(recording.TOPICS['classical_es']), res
     for rel, t in res['topics'].items():
         assert t['log_times_equal'] and t['stamps_equal'] and t['max_value_difference'] <= 1e-9, rel
-    run = bag.read_run(ros)
+    run = recording.read_run(ros)
     expect = 'trapped' if name == 'a04' else 'converged'
     r = checks.check_run(run, resim=run.scenario, expect=expect)
     assert r['passed'] and r['resimulation']['max_deviation'] <= 1e-9, r
     # every topic exactly one message per step, /clock one more (t_N): nothing lost at the end
     assert {rel: m['count'] for rel, m in r['messages'].items()} == {
-        rel: len(tr.t) + (rel == '/clock') for rel in bag.TOPICS['classical_es']}
+        rel: len(tr.t) + (rel == '/clock') for rel in recording.TOPICS['classical_es']}
     if name == 'a04':
         assert abs(r['theta_hat_mean'] - LOCAL_04) < 0.03 and not r['converged']
         # the launcher stopped the recorder only after the graph's nodes had exited (each
@@ -286,7 +286,7 @@ def test_replay_of_a_classical_bag_into_a_recorder(ros_a04, tmp_path):
     # queues as deep as the bag: a reliable keep-last writer drops what the reader has not
     # acknowledged once its history is full (at 2500x, 20 000 messages/s)
     rec = subprocess.Popen([str(BIN / 'recorder'), '--ros-args', '-p', f'bag:={dst}', '-p',
-                            f'scenario_file:={ros / bag.SCENARIO_ATTACHMENT}', '-p', 'queue_depth:=60000'],
+                            f'scenario_file:={ros / recording.SCENARIO_ATTACHMENT}', '-p', 'queue_depth:=60000'],
                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
     try:
         # 2500 s of simulated time at 2500x: ~1 s of playback
@@ -301,7 +301,7 @@ def test_replay_of_a_classical_bag_into_a_recorder(ros_a04, tmp_path):
         _, err = rec.communicate(timeout=30)
     assert rec.returncode == 0, err
     a, b = bag.BagReader(ros), bag.BagReader(dst)
-    assert set(b.topics) == set(a.topics) == {bag.resolve_topic(t) for t in bag.TOPICS['classical_es']}
+    assert set(b.topics) == set(a.topics) == {recording.resolve_topic(t) for t in recording.TOPICS['classical_es']}
     for topic in a.topics:
         assert [(m[2], m[4]) for m in a.topic_messages(topic)] == [(m[2], m[4]) for m in b.topic_messages(topic)], topic
 
@@ -309,14 +309,14 @@ def test_replay_of_a_classical_bag_into_a_recorder(ros_a04, tmp_path):
 @pytest.mark.ros
 def test_nodes_wait_for_acknowledgements_before_the_recorder_stops(tmp_path):
     """A frozen recorder (SIGSTOP) acknowledges nothing: stopped mid-run, the graph's nodes
-    wait common.STOP_ACK_TIMEOUT = 2 s for it and say so, and the launcher sends the
+    wait runtime.STOP_ACK_TIMEOUT = 2 s for it and say so, and the launcher sends the
     recorder its SIGINT (and SIGCONT) only after they exited; the bag is then finished."""
     import os
     import signal
     import time
     from esdi_ros import launch
     from esdi_ros.commands.bag import recorder_node
-    from esdi_ros.nodes.common import STOP_ACK_TIMEOUT
+    from esdi_ros.nodes.runtime import STOP_ACK_TIMEOUT
     sc = scenario.load(CONFIG / 'fig2_a04.yaml', [RATE, 'siso_plant.duration=2000.0', 'siso_plant.mode="realtime"',
                                                  'siso_plant.real_time_factor=100.0'])
     g = launch.Graph(sc, [recorder_node(tmp_path / 'bag')], run_dir=tmp_path / 'run', progress=False,
@@ -355,7 +355,7 @@ def test_realtime_classical_run_is_recorded_whole(tmp_path):
     res = launch.run_graph(sc, [recorder_node(tmp_path / 'rt')], progress=False,
                            domain_id=launch.choose_domain_id(env={}))
     assert res.ok and res.summary['mode'] == 'realtime', res.message
-    r = checks.check_run(bag.read_run(tmp_path / 'rt'), expect='any')
+    r = checks.check_run(recording.read_run(tmp_path / 'rt'), expect='any')
     assert r['mode'] == 'realtime' and r['checks']['messages'], r['messages']
     assert {rel: m['count'] for rel, m in r['messages'].items()} == {
-        rel: 750 + (rel == '/clock') for rel in bag.TOPICS['classical_es']}
+        rel: 750 + (rel == '/clock') for rel in recording.TOPICS['classical_es']}

@@ -20,7 +20,7 @@ import numpy as np
 import pytest
 
 from esdi_ros import launch
-from esdi_ros.core import bag, landscape, scenario, simulate as sim
+from esdi_ros.core import landscape, recording, scenario, simulate as sim
 from esdi_ros.core.fields import Polynomial1D
 
 # not `from conftest import CONFIG`: conftest sets ROS_DOMAIN_ID, and this file also runs as
@@ -68,7 +68,7 @@ def assert_equals_simulate(sc, res, got):
         assert len(got[t]) == n and not bad.size, \
             f'{t}: {len(got[t])} of {n} samples received, first difference at {bad[:1]}'
     assert np.max(np.abs(got['state'][:, :2] - ref.x)) < 1e-9 and np.all(got['state'][:, 2] == 0.0)
-    assert np.array_equal(got['state_stamp'], [bag.step_stamp_ns(k, sc.h) for k in range(n)])
+    assert np.array_equal(got['state_stamp'], [recording.step_stamp_ns(k, sc.h) for k in range(n)])
     assert np.max(np.abs(np.array(res.summary['final_state']) - ref.final['x'])) < 1e-9
     return ref
 
@@ -159,7 +159,9 @@ def probe_main():
     from rclpy.node import Node
     from std_msgs.msg import Float64
 
-    from esdi_ros.nodes import common
+    from esdi_ros.nodes.messages import data_qos, stamp_ns
+    from esdi_ros.nodes.readiness import ReadyReporter
+    from esdi_ros.nodes.runtime import make_executor
 
     class Probe(Node):
         """Subscribes every topic of the classical graph (queues as deep as the run) and
@@ -169,18 +171,18 @@ def probe_main():
             super().__init__('probe')
             self.steps = self.declare_parameter('steps', 0).value
             self.out = self.declare_parameter('out', '').value
-            qos = common.data_qos()
+            qos = data_qos()
             qos.depth = self.steps + 10
             self.data = {t: [] for t in (*FLOATS, 'state')}
             self.data['state_stamp'] = []
             for t in FLOATS:
                 self.create_subscription(Float64, t, lambda m, t=t: self.data[t].append(m.data), qos)
             self.create_subscription(PointStamped, 'state', self.on_state, qos)
-            self.reporter = common.ReadyReporter(self)
+            self.reporter = ReadyReporter(self)
 
         def on_state(self, m):
             self.data['state'].append((m.point.x, m.point.y, m.point.z))
-            self.data['state_stamp'].append(common.stamp_ns(m.header.stamp))
+            self.data['state_stamp'].append(stamp_ns(m.header.stamp))
 
         @property
         def done(self):
@@ -188,7 +190,7 @@ def probe_main():
 
     rclpy.init(args=sys.argv)
     node = Probe()
-    executor = common.make_executor()
+    executor = make_executor()
     executor.add_node(node)
     try:
         while rclpy.ok() and not node.done:

@@ -9,7 +9,7 @@ import pytest
 
 from esdi_ros import launch
 from esdi_ros.core import scenario, simulate
-from esdi_ros.core.bag import step_stamp_ns
+from esdi_ros.core.recording import step_stamp_ns
 
 pytestmark = pytest.mark.ros
 
@@ -125,10 +125,10 @@ def test_realtime_run_is_complete_and_reports_its_timing(config_dir, tmp_path):
 
 
 def test_tick_statistics():
-    """Late and missed steps of the realtime timer (plant.tick_statistics), slots of 5 ms:
+    """Late and missed steps of the realtime timer (stepping.tick_statistics), slots of 5 ms:
     steps on time, 0.1 ms late, 3 ms late (> half a period) and 10 ms late, when 6 slots
     had passed (two never got their step)."""
-    from esdi_ros.nodes.plant import tick_statistics
+    from esdi_ros.nodes.stepping import tick_statistics
     s = tick_statistics([0.0, 0.0001, 0.003, 0.010], 0.005, 6)
     assert s['late_steps'] == 2
     assert s['missed_slots'] == 2

@@ -102,7 +102,31 @@ def test_failure_report_names_the_node(tmp_path):
                            log_tail=log.read_text())
     with pytest.raises(EsdiError, match=r"node 'sensor' exited with code 2\n--- last lines of .*x\.log:\n"):
         res.check()
-    assert launch._error_line(log) == 'sensor: error: noise_std = -1.0: expected a floating-point number >= 0'
+
+
+def test_status_channel_is_read_as_it_grows(tmp_path, monkeypatch):
+    """The nodes' status events (one JSON object a line, appended) are what the launcher
+    reads: progress, summary, errors, finished codes; a half-written last line waits."""
+    from esdi_ros.nodes import status
+    path = tmp_path / launch.STATUS_FILE
+    monkeypatch.setenv(status.ENV, str(path))
+    reader = launch.StatusReader(path)
+    reader.poll()                                           # no file yet: nothing, no error
+    assert status.emit('progress', 'plant', k=5, n=10)
+    status.emit('error', 'sensor', message='noise_std = -1.0: expected a floating-point number >= 0')
+    status.emit('finished', 'sensor', code=2)
+    with open(path, 'a') as fh:
+        fh.write('{"event": "summary", "node": "plant", "summ')           # torn: not read yet
+    reader.poll()
+    assert reader.progress['k'] == 5 and reader.summary is None
+    assert reader.errors == {'sensor': 'noise_std = -1.0: expected a floating-point number >= 0'}
+    assert reader.finished == {'sensor': 2}
+    with open(path, 'a') as fh:
+        fh.write('ary": {"steps": 10}}\n')
+    reader.poll()
+    assert reader.summary == {'steps': 10}
+    monkeypatch.delenv(status.ENV)
+    assert not status.emit('progress', 'plant', k=6)        # started by hand: no status file
 
 
 # --- with the graph ----------------------------------------------------------------------------

@@ -12,7 +12,7 @@ import sys
 import numpy as np
 import pytest
 
-from esdi_ros.core import bag, checks, scenario, simulate
+from esdi_ros.core import bag, checks, recording, scenario, simulate
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 BIN = pathlib.Path(sys.executable).parent
@@ -42,7 +42,7 @@ def _record(name, tmp_path_factory):
         res = launch.run_graph(sc, [recorder_node(d / 'ros')], progress=False)
         assert res.ok, res.message + '\n' + res.log_tail
     tr = simulate.run_digital(sc)
-    bag.write_trajectory(d / 'offline', tr)
+    recording.write_trajectory(d / 'offline', tr)
     return name, d / 'ros', d / 'offline', tr, expect
 
 
@@ -63,7 +63,7 @@ def recorded(request):
 
 def test_check_verdicts_on_the_ros_bags(recorded):
     name, ros, _, _, expect = recorded
-    run = bag.read_run(ros)
+    run = recording.read_run(ros)
     assert run.scenario is not None and run.scenario.source.startswith(str(ROOT / 'config' / CASES[name][0]))
     r = checks.check_run(run, expect=expect)
     assert r['passed'] and r['checks'] == {'messages': True, 'outcome': True}, r
@@ -74,7 +74,7 @@ def test_check_verdicts_on_the_ros_bags(recorded):
         assert r['distance_to_local_maximum'] < 0.01 and not r['local_maximum_is_global']
     n = r['samples']
     assert {rel: m['count'] for rel, m in r['messages'].items()} == {
-        rel: n + (rel == '/clock') for rel in bag.GRAPH_TOPICS}
+        rel: n + (rel == '/clock') for rel in recording.TOPICS['source_seeking']}
 
 
 def test_ros_bag_equals_the_offline_bag(recorded):
@@ -84,7 +84,7 @@ def test_ros_bag_equals_the_offline_bag(recorded):
     assert {t: (i.type, i.type_hash, i.offered_qos, i.message_count) for t, i in a.topics.items()} == \
         {t: (i.type, i.type_hash, i.offered_qos, i.message_count) for t, i in b.topics.items()}
     assert a.schema_text('/position') == b.schema_text('/position')
-    res = checks.compare_runs(bag.read_run(offline), bag.read_run(ros), tolerance=1e-9)
+    res = checks.compare_runs(recording.read_run(offline), recording.read_run(ros), tolerance=1e-9)
     assert res['passed'], res
     for rel, t in res['topics'].items():
         assert t['log_times_equal'] and t['stamps_equal'] and t['max_value_difference'] <= 1e-9, rel
@@ -101,7 +101,7 @@ def test_ros_bag_opens_with_rosbags_and_mcap(a05):
     cols = {}
     with AnyReader([ros]) as r:
         assert {c.topic: c.msgcount for c in r.connections} == {
-            bag.resolve_topic(rel): n + (rel == '/clock') for rel in bag.GRAPH_TOPICS}
+            recording.resolve_topic(rel): n + (rel == '/clock') for rel in recording.TOPICS['source_seeking']}
         for conn, t, raw in r.messages():
             m = r.deserialize(raw, conn.msgtype)                 # its type store from the bag's msgdefs
             j = jazzy.deserialize_cdr(raw, conn.msgtype)         # the stock Jazzy one
@@ -114,7 +114,7 @@ def test_ros_bag_opens_with_rosbags_and_mcap(a05):
         assert np.max(np.abs(np.array([get(j) for _, _, j in cols[topic]]) - tr.data[key])) <= 1e-9, topic
     for topic, key in (('/signal', 'y'), ('/eta', 'eta'), ('/signal_hp', 'y_hp')):
         assert np.max(np.abs(np.array([m.data for _, m, _ in cols[topic]]) - tr.data[key])) <= 1e-9, topic
-    assert [t for t, _, _ in cols['/signal']] == [bag.step_stamp_ns(k, tr.scenario.h) for k in range(n)]
+    assert [t for t, _, _ in cols['/signal']] == [recording.step_stamp_ns(k, tr.scenario.h) for k in range(n)]
     with open(ros / bag.mcap_name(ros), 'rb') as fh:
         mr = make_reader(fh, decoder_factories=[DecoderFactory()], validate_crcs=True)
         s = mr.get_summary()
@@ -135,7 +135,7 @@ def test_realtime_run_is_recorded_whole(tmp_path):
     rep = json.loads(r.stdout)['bag_check']
     assert rep['mode'] == 'realtime' and rep['checks']['messages'], rep['messages']
     assert {rel: m['count'] for rel, m in rep['messages'].items()} == {
-        rel: 600 + (rel == '/clock') for rel in bag.GRAPH_TOPICS}
+        rel: 600 + (rel == '/clock') for rel in recording.TOPICS['source_seeking']}
     assert pathlib.Path(rep['plot']).is_file()
 
 
@@ -157,6 +157,6 @@ def test_sigterm_of_esdi_run_finishes_the_bag(tmp_path):
     assert p.returncode == 130 and 'interrupted; all nodes stopped' in err, err
     r = bag.BagReader(out)
     assert r.complete and r.metadata is not None and not r.notes
-    rep = checks.check_run(bag.read_run(out), expect='any')
+    rep = checks.check_run(recording.read_run(out), expect='any')
     assert rep['checks']['messages'], rep['messages']
     assert 1000 < rep['samples'] < 40000

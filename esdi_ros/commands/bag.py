@@ -30,7 +30,7 @@ def add_arguments(p):
 
 
 def run(args) -> int:
-    from ..core import bag
+    from ..core import bag, recording
     if args.action == 'repair':
         print(bag.repair(args.path))
         return 0
@@ -43,7 +43,7 @@ def run(args) -> int:
             print_info(rep)
         return 0
     from ..core import checks
-    res = checks.compare_runs(bag.read_run(args.a), bag.read_run(args.b), args.tolerance)
+    res = checks.compare_runs(recording.read_run(args.a), recording.read_run(args.b), args.tolerance)
     if args.json:
         print(json.dumps(res, indent=2))
     else:
@@ -60,6 +60,7 @@ def run(args) -> int:
 
 
 def info(r) -> dict:
+    from ..core import recording
     meta = r.metadata or {}
     listed = {t['topic_metadata']['name']: t for t in meta.get('topics_with_message_count', [])}
     topics = []
@@ -73,7 +74,7 @@ def info(r) -> dict:
     return {'path': str(r.path), 'mcap': str(r.mcap_path), 'complete': r.complete, 'notes': r.notes,
             'profile': r.header.profile, 'library': r.header.library, 'messages': r.message_count,
             'start_s': r.start_time / 1e9, 'end_s': r.end_time / 1e9,
-            'scenario': r.scenario_yaml is not None, 'topics': topics}
+            'scenario': recording.stored_scenario(r) is not None, 'topics': topics}
 
 
 def print_info(rep):
@@ -117,9 +118,9 @@ def report_recording(path, grid: int = 120, text: bool = True) -> tuple:
     recording is incomplete (gaps, duplicates), else 0."""
     import pathlib
 
-    from ..core import bag, checks
+    from ..core import checks, recording
     from . import check, plot
-    run = bag.read_run(path)
+    run = recording.read_run(path)
     report = checks.check_run(run, expect='any')
     png = pathlib.Path(str(pathlib.Path(path)).rstrip('/') + '.png')
     report['plot'] = plot.plot_run(run, png, grid=grid, report=report)

@@ -45,8 +45,8 @@ def add_arguments(p):
 
 
 def load_run(args):
-    from ..core import bag, scenario
-    run = bag.read_run(args.bag, args.namespace)
+    from ..core import recording, scenario
+    run = recording.read_run(args.bag, args.namespace)
     resim = None
     if args.scenario:
         resim = scenario.load(args.scenario, args.sets)
@@ -81,9 +81,14 @@ def _head(r: dict) -> list:
 
 
 def summary(r: dict) -> str:
-    """The report as text (what esdi run prints at the end)."""
-    if r.get('graph') == 'classical_es':
-        return es_summary(r)
+    """The report as text (what esdi run prints at the end): ``impl['summary']`` of the
+    report's graph (:func:`ss_summary`, :func:`es_summary`)."""
+    from ..core import graphs
+    return graphs.graph(r['graph']).function('summary')(r)
+
+
+def ss_summary(r: dict) -> str:
+    """A source-seeking report as text."""
     lines = _head(r)
     lines.append(f"  orbit centre     {_xy(r['centre'])} m  (mean over the last {r['periods']} dither periods, "
                  f"t = {r['window_s'][0]:.4g} .. {r['window_s'][1]:.4g} s)")

@@ -52,7 +52,7 @@ class Problem:
         self.sc = sc
         self.field = sc.field()
         self.dim = self.field.dim
-        if sc.graph == 'classical_es':
+        if self.dim == 1:                   # the classical graph (Section 3): a dither amplitude
             c = sc.node('es_controller')
             self.size = float(c['amplitude'])
             self.size_name = 'amplitude a'

@@ -39,10 +39,10 @@ def add_arguments(p):
 
 
 def run(args) -> int:
-    from ..core import bag
+    from ..core import recording
     if args.grid < 8:
         raise ParameterError(f'--grid {args.grid}: expected at least 8 points per axis')
-    r = bag.read_run(args.bag, args.namespace)
+    r = recording.read_run(args.bag, args.namespace)
     path = plot_run(r, args.out, grid=args.grid, dpi=args.dpi)
     print(f'wrote {path}')
     return 0
@@ -56,20 +56,29 @@ def _region(q, extras, margin):
 
 
 def plot_run(run, out, grid: int = 120, dpi: int = 130, report: dict | None = None) -> str:
-    """Draw the figure of a :class:`~esdi_ros.core.bag.Run` into ``out``; ``report`` is
-    :func:`esdi_ros.core.checks.check_run`'s (computed if not given)."""
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-    from matplotlib.figure import Figure
-
-    from ..core import checks, landscape
+    """Draw the figure of a :class:`~esdi_ros.core.recording.Run` into ``out``; ``report`` is
+    :func:`esdi_ros.core.checks.check_run`'s (computed if not given).  The graph's
+    ``impl['plot']`` draws it (:func:`plot_ss_run`, :func:`plot_es_run`)."""
+    from ..core import checks
 
     sc = run.scenario
     if sc is None:
         raise ParameterError(f'{run.path}: the bag stores no scenario; the heat maps need its field')
     if report is None:
         report = checks.check_run(run, expect='any')
-    if run.graph == 'classical_es':
-        return plot_es_run(run, out, dpi=dpi, report=report)
+    return run.spec.function('plot')(run, out, grid=grid, dpi=dpi, report=report)
+
+
+def plot_ss_run(run, out, grid: int = 120, dpi: int = 130, report: dict | None = None) -> str:
+    """The plot of a recorded source-seeking run (see :func:`plot_run`)."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    from ..core import checks, landscape
+
+    sc = run.scenario
+    if report is None:
+        report = checks.check_run(run, expect='any')
     pos = run['position']
     q, t = pos.values[:, :2], pos.t
     field = sc.field()
@@ -148,8 +157,8 @@ def _save(fig, out, dpi) -> str:
     return str(out)
 
 
-def plot_es_run(run, out, dpi: int = 130, report: dict | None = None) -> str:
-    """Draw the figure of a classical-ES :class:`~esdi_ros.core.bag.Run` (module
+def plot_es_run(run, out, grid: int = 120, dpi: int = 130, report: dict | None = None) -> str:
+    """Draw the figure of a classical-ES :class:`~esdi_ros.core.recording.Run` (module
     docstring) into ``out``; ``report`` is :func:`esdi_ros.core.checks.check_run`'s."""
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure

@@ -7,8 +7,9 @@ import sys
 from . import add_scenario_arguments, load_scenario
 
 NAME = 'run'
-HELP = ('run a scenario through the ROS 2 node graph, each node its own process (lockstep: the same '
-        'numbers as esdi simulate; realtime: a fixed-rate timer); report the final state')
+HELP = ('run a scenario through the ROS 2 node graph, each node its own process or composed into fewer '
+        '(--compose; lockstep: the same numbers as esdi simulate; realtime: a fixed-rate loop); report the final '
+        'state')
 
 
 def add_arguments(p):
@@ -21,6 +22,10 @@ def add_arguments(p):
                    'in 1..200)')
     p.add_argument('--discovery-range', default=None, choices=('LOCALHOST', 'SUBNET', 'OFF', 'SYSTEM_DEFAULT'),
                    help='ROS_AUTOMATIC_DISCOVERY_RANGE (default: $ROS_AUTOMATIC_DISCOVERY_RANGE if set, else LOCALHOST)')
+    p.add_argument('--compose', default=None, metavar='MODE',
+                   help="which nodes share a process: 'separate' (default: one process per node), 'single' (every "
+                   "node of the graph, the recorder included, in one process on one executor) or groups such as "
+                   "'plant+sensor,highpass+controller' (nodes not named run alone)")
     p.add_argument('--run-dir', default=None, metavar='DIR',
                    help='directory for the parameter file and the node logs (default: a new temporary one)')
     p.add_argument('--no-progress', action='store_true', help='no progress bar')
@@ -50,15 +55,16 @@ def run(args, extra=()) -> int:
         from .bag import recorder_node
         rec = recorder_node(args.bag)
         if getattr(args, 'field_map', False):
-            from ..core.bag import graph_topics
+            from ..core.recording import graph_topics
             from ..nodes import field_map, visual
             default = list(graph_topics(sc.graph))
             rec.params = {**(rec.params or {}), 'topics': [*(rec.params or {}).get('topics', default),
                                                            *field_map.TOPICS, *visual.topics_of(sc)]}
         extra = [*extra, rec]
     g = launch.Graph(sc, extra, run_dir=args.run_dir, domain_id=args.domain_id, discovery=args.discovery_range,
-                     progress=False if args.no_progress else None)
-    print(f'esdi run: {sc.source}: {", ".join(s.name for s in g.specs)} on ROS_DOMAIN_ID={g.domain_id} '
+                     progress=False if args.no_progress else None, compose=args.compose)
+    procs = ', '.join(f'[{p.name}]' if p.composed else p.name for p in g.processes)
+    print(f'esdi run: {sc.source}: {len(g.processes)} processes ({procs}) on ROS_DOMAIN_ID={g.domain_id} '
           f'({g.discovery}); logs in {g.run_dir}', file=sys.stderr)
     res = g.run()
     if res.removed_shm:
@@ -80,15 +86,10 @@ def run(args, extra=()) -> int:
             code, out['bag_check'] = report_recording(args.bag, text=False)
         print(json.dumps(out, indent=2))
         return code
-    print(f"{sc.source}: {s['mode']} run of the node graph, {s['steps']} steps, {s['t_end']:g} s simulated in "
-          f"{s['wall_s']:.2f} s ({s['steps_per_s']:.0f} steps/s, {s['real_time_factor']:.3g}x real time)")
-    if 'final_position' in s:
-        q = s['final_position']
-        print(f'  final position   ({q[0]:.6g}, {q[1]:.6g}) m')
-    else:                                               # the classical graph's siso_plant
-        x = s['final_state']
-        print(f"  final state      x = ({x[0]:.6g}, {x[1]:.6g}), y = {s['final_output']:.6g}, "
-              f"theta = {s['final_theta']:.6g}")
+    how = 'separate processes' if g.compose == 'separate' else f'composed: {procs}'
+    print(f"{sc.source}: {s['mode']} run of the node graph ({how}), {s['steps']} steps, {s['t_end']:g} s simulated "
+          f"in {s['wall_s']:.2f} s ({s['steps_per_s']:.0f} steps/s, {s['real_time_factor']:.3g}x real time)")
+    print(f"  final state      {s['final_text']}")
     if s['mode'] == 'realtime':
         print(f"  realtime         {s['achieved_rate_hz']:.1f} of {s['target_rate_hz']:g} Hz, "
               f"{s['late_steps']} late steps, {s['missed_slots']} missed slots ({100 * s['late_fraction']:.2f} %), "

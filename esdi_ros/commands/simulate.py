@@ -52,22 +52,13 @@ def run(args) -> int:
     if args.bag:
         if tr.kind != 'digital':
             raise ParameterError('--bag records the digital model; drop --continuous / --averaged')
-        from ..core import bag
-        bag.write_trajectory(args.bag, tr)
+        from ..core import recording
+        recording.write_trajectory(args.bag, tr)
     report = {'scenario': sc.source, 'model': tr.kind, 'duration_s': float(tr.t[-1] + sc.h),
               'steps': len(tr.t)}
     if args.bag:
         report['bag'] = args.bag
-    if sc.graph == 'source_seeking':
-        report['final_position'] = [float(x) for x in tr.final['q']]
-        report.update(tr.orbit().as_dict())
-    else:
-        report['final_theta_hat'] = float(tr.final['theta_hat'])
-        period = sc.dither_period()
-        last = tr.t >= tr.t[-1] + sc.h - period
-        if tr.t[-1] + sc.h >= period:
-            # theta_hat oscillates with the dither: its mean over the last whole period
-            report['theta_hat_mean_last_period'] = float(np.mean(tr.theta_hat[last]))
+    report.update(sim.report(tr))
     if args.json:
         print(json.dumps(report, indent=2))
     else:

@@ -1,10 +1,16 @@
 """rosbag2 bags (MCAP storage) without rclpy: writer, reader and repair.
 
+This module is storage only: topics, types, QoS, serialized messages, attachments,
+metadata.  It knows no node graph and no scenario (it imports neither
+:mod:`esdi_ros.core.graphs` nor :mod:`esdi_ros.core.scenario`; ``test/test_layers_core.py``);
+what this project records -- the graphs' topics, the stored scenario, the decoded runs --
+is :mod:`esdi_ros.core.recording`, on top of it.
+
 A bag is a directory, as ``ros2 bag record -s mcap`` on ROS 2 Jazzy writes it::
 
     PATH/metadata.yaml        rosbag2_bagfile_information, version 9
     PATH/<name>_0.mcap        the messages (<name> = the directory's name)
-    PATH/scenario.yaml        esdi_ros: a copy of the scenario (see below)
+    PATH/<attachment>         esdi_ros: a copy of each attachment (see below)
 
 The MCAP file follows the MCAP ROS 2 profile as rosbag2_storage_mcap writes it:
 header profile ``ros2``; one Schema per message type, encoding ``ros2msg``, with the
@@ -19,11 +25,13 @@ Time: the log time of each message is the *simulated* time it belongs to (ns), s
 bag plots against the simulation's own time axis; the publish time is the wall-clock
 time the publisher sent it (ns since the epoch), or the log time for offline bags.
 
-Scenario: the scenario the run used (the validated parameter document as YAML) is
-stored as an MCAP attachment ``scenario.yaml`` (media type ``application/yaml``),
-written right after the MCAP header so that it survives a crash, and as
-``PATH/scenario.yaml``; metadata.yaml names it in ``custom_data``
-(``esdi_ros.scenario: scenario.yaml``).  ``esdi check`` needs nothing else.
+Attachments: each attachment (``BagWriter(attachments={name: (media_type, bytes)})``)
+is an MCAP attachment written right after the MCAP header, so that it survives a crash,
+and a copy ``PATH/<name>`` beside the MCAP file; metadata.yaml names it in
+``custom_data`` (:func:`attachment_key`: ``esdi_ros.<name without its suffix>: <name>``,
+after the writer's own entries; :func:`repair` names them the same way).  Read them with
+:meth:`BagReader.attachment`; :func:`rewrite` copies them all.  (The recording stores its
+scenario as the attachment ``scenario.yaml``: :mod:`esdi_ros.core.recording`.)
 
 Crash safety: the writer hands every finished record to the operating system at once
 (no user-space buffer), so after a SIGKILL the file holds every chunk finished before
@@ -61,7 +69,6 @@ from . import cdr
 from .errors import EsdiError
 
 METADATA_FILE = 'metadata.yaml'
-SCENARIO_ATTACHMENT = 'scenario.yaml'
 METADATA_VERSION = 9
 MAGIC = b'\x89MCAP0\r\n'
 #: uncompressed bytes per chunk (rosbag2's MCAP default is 768 KiB; smaller chunks lose
@@ -234,19 +241,41 @@ def bag_metadata(topics, file_name: str, start_ns: int, end_ns: int, custom_data
     }
 
 
-def _write_text_atomic(path: pathlib.Path, text: str, fsync: bool = False):
+def _write_atomic(path: pathlib.Path, data: bytes, fsync: bool = False):
     tmp = path.with_name(path.name + '.tmp')
-    with open(tmp, 'w', encoding='utf-8') as fh:
-        fh.write(text)
+    with open(tmp, 'wb') as fh:
+        fh.write(data)
         if fsync:
             fh.flush()
             os.fsync(fh.fileno())
     os.replace(tmp, path)
 
 
+def _write_text_atomic(path: pathlib.Path, text: str, fsync: bool = False):
+    _write_atomic(path, text.encode('utf-8'), fsync)
+
+
 def mcap_name(path) -> str:
     """The MCAP file name rosbag2 uses in bag directory ``path``: <name>_0.mcap."""
     return pathlib.Path(path).name + '_0.mcap'
+
+
+def attachment_key(name: str) -> str:
+    """The ``custom_data`` key that names attachment ``name`` in metadata.yaml:
+    ``esdi_ros.<name without its suffix>`` (module docstring)."""
+    return f'{LIBRARY}.{pathlib.PurePath(name).stem}'
+
+
+def attachments_custom_data(names) -> dict:
+    """{:func:`attachment_key` (name): name} for the attachment ``names``, in their order."""
+    return {attachment_key(n): n for n in names}
+
+
+def _is_attachment_name(name, mcap_file: str) -> bool:
+    """Whether ``name`` can be an attachment (its copy a plain file of the bag directory
+    that is neither metadata.yaml nor an MCAP file)."""
+    return (isinstance(name, str) and name not in ('', '.', '..') and '/' not in name and '\\' not in name
+            and name not in (METADATA_FILE, mcap_file) and not name.endswith(('.mcap', '.tmp')))
 
 
 # --- writer ----------------------------------------------------------------------------
@@ -308,7 +337,8 @@ class BagWriter:
     path : directory to create; an existing path is refused (:class:`BagExistsError`)
     chunk_size : uncompressed bytes per chunk (a crash loses at most one chunk)
     compression : 'zstd', 'lz4' or 'none'
-    attachments : {name: (media_type, bytes)} written right after the MCAP header
+    attachments : {name: (media_type, bytes)} written right after the MCAP header, each
+        also as ``path/<name>`` and named in ``custom_data`` (module docstring)
     custom_data : str -> str entries for metadata.yaml's ``custom_data``
     fsync : fsync after each flush and at close (survives power loss, slower)
 
@@ -328,6 +358,10 @@ class BagWriter:
             raise BagError(f'compression {compression!r}: expected one of {", ".join(comp)}')
         if not (isinstance(chunk_size, int) and chunk_size > 0):
             raise BagError(f'chunk_size = {chunk_size!r}: expected a positive number of bytes')
+        for name in attachments or {}:
+            if not _is_attachment_name(name, mcap_name(self.path)):
+                raise BagError(f'attachment {name!r}: expected a plain file name other than '
+                               f'{METADATA_FILE} and *.mcap')
         try:
             self.path.mkdir(parents=True)
         except OSError as err:
@@ -351,9 +385,8 @@ class BagWriter:
         self._guard(self._writer.start, 'ros2', _library())
         for name, (media_type, data) in (attachments or {}).items():
             self._guard(self._writer.add_attachment, time.time_ns(), 0, name, media_type, bytes(data))
-            if name == SCENARIO_ATTACHMENT:
-                self.custom_data.setdefault('esdi_ros.scenario', SCENARIO_ATTACHMENT)
-                _write_text_atomic(self.path / SCENARIO_ATTACHMENT, bytes(data).decode('utf-8'))
+            self.custom_data.setdefault(attachment_key(name), name)
+            _write_atomic(self.path / name, bytes(data))
 
     # -- topics and messages ---------------------------------------------------------------
     @property
@@ -788,15 +821,15 @@ def repair(path, custom_data=None) -> RepairReport:
     """Make a bag that a crashed or killed writer left readable by any tool: finish the
     MCAP file in place if it has no summary, and write metadata.yaml if it is missing.
     A complete bag is left untouched.  ``custom_data`` for metadata.yaml defaults to
-    naming the scenario attachment if there is one."""
+    naming the file's attachments (:func:`attachments_custom_data`; none: null)."""
     bag_dir, mcap_path = _locate(path)
     s = scan(mcap_path)
     if s.header is None:
         raise BagError(f'{mcap_path}: no complete MCAP header; nothing to recover')
     topics, _ = topics_of(s)
     times = [m[LOG] for m in s.messages()]
-    if custom_data is None and any(a.name == SCENARIO_ATTACHMENT for _, _, a in s.attachments):
-        custom_data = {'esdi_ros.scenario': SCENARIO_ATTACHMENT}
+    if custom_data is None:
+        custom_data = attachments_custom_data(a.name for _, _, a in s.attachments) or None
     meta = bag_metadata(list(topics.values()), mcap_path.name, min(times, default=0), max(times, default=0),
                         custom_data)
     if not s.complete:
@@ -828,9 +861,10 @@ class BagReader:
 
     ``topics``: {name: TopicInfo} with message counts from the file itself;
     ``messages(topics)``: messages in log-time order (ties in file order, which is the
-    order they were received); ``scenario_yaml``: the stored scenario or None;
-    ``complete``: whether the MCAP file was finished; ``notes``: what was recovered;
-    ``metadata``: metadata.yaml's mapping (None if missing).
+    order they were received); ``attachments``: {name: MCAP Attachment record};
+    ``attachment(name)``: an attachment's bytes or None; ``complete``: whether the MCAP
+    file was finished; ``notes``: what was recovered; ``metadata``: metadata.yaml's
+    mapping (None if missing).
     """
 
     def __init__(self, path):
@@ -885,13 +919,15 @@ class BagReader:
                 return self._scan.schemas[ch.schema_id].data.decode('utf-8')
         raise BagError(f'{self.path}: no topic {topic}')
 
-    @property
-    def scenario_yaml(self) -> str | None:
-        a = self.attachments.get(SCENARIO_ATTACHMENT)
+    def attachment(self, name: str) -> bytes | None:
+        """The data of attachment ``name``: the MCAP attachment, else (a bag directory) its
+        copy ``PATH/<name>`` beside the MCAP file; None if there is neither."""
+        a = self.attachments.get(name)
         if a is not None:
-            return a.data.decode('utf-8')
-        if self.bag_dir is not None and (self.bag_dir / SCENARIO_ATTACHMENT).is_file():
-            return (self.bag_dir / SCENARIO_ATTACHMENT).read_text(encoding='utf-8')
+            return bytes(a.data)
+        if self.bag_dir is not None and _is_attachment_name(name, self.mcap_path.name) \
+                and (self.bag_dir / name).is_file():
+            return (self.bag_dir / name).read_bytes()
         return None
 
     def messages(self, topics=None):
@@ -910,10 +946,8 @@ class BagReader:
 
 def rewrite(src: BagReader, dst_path, messages, **kw) -> dict:
     """Write ``messages`` (BagMessages) to a new bag with ``src``'s topics, QoS,
-    schemas and scenario."""
-    att = {}
-    if src.scenario_yaml is not None:
-        att[SCENARIO_ATTACHMENT] = ('application/yaml', src.scenario_yaml.encode('utf-8'))
+    schemas and attachments (all of them, as they are)."""
+    att = {name: (a.media_type, bytes(a.data)) for name, a in src.attachments.items()}
     with BagWriter(dst_path, attachments=att, **kw) as w:
         for name, t in src.topics.items():
             w.add_topic(name, t.type, t.offered_qos, t.type_hash, src.schema_text(name))
@@ -923,222 +957,6 @@ def rewrite(src: BagReader, dst_path, messages, **kw) -> dict:
 
 
 __all__ = ['BagError', 'BagExistsError', 'BagWriteError', 'BagMessage', 'BagReader', 'BagWriter',
-           'QosProfile', 'TopicInfo', 'bag_metadata', 'parse_qos', 'qos_yaml', 'repair', 'scan', 'rewrite']
+           'QosProfile', 'TopicInfo', 'attachment_key', 'attachments_custom_data', 'bag_metadata', 'mcap_name',
+           'parse_qos', 'qos_yaml', 'repair', 'scan', 'rewrite']
 
-
-# --- the node graph's bags ---------------------------------------------------------------
-
-#: THE table of the graphs' topics: per graph (the scenario's ``esdi.graph``), the topics a
-#: lockstep run publishes once per sample k (and /clock once more, t_N), relative names as
-#: the nodes use them, in the order a step publishes them, with their types and the
-#: :class:`~esdi_ros.core.simulate.Trajectory` array each carries (None: /clock).  The
-#: recorder's default topics, :func:`write_trajectory`, :func:`read_run` and the checks
-#: use it.
-#:
-#: * source_seeking (issue 3): plant, sensor, highpass, controller;
-#: * classical_es (Section 3, issue 5): siso_plant (``state`` x_k, frame world, z = 0,
-#:   ``signal`` y_k), highpass, es_controller (``theta`` theta_hat_k + a_k sin(eps t_k),
-#:   ``theta_hat``, ``amplitude`` a_k).
-TOPICS = {
-    'source_seeking': {
-        '/clock': (cdr.CLOCK, None),
-        'position': (cdr.POINT_STAMPED, 'q'),
-        'velocity': (cdr.VECTOR3_STAMPED, 'v'),
-        'signal': (cdr.FLOAT64, 'y'),
-        'eta': (cdr.FLOAT64, 'eta'),
-        'signal_hp': (cdr.FLOAT64, 'y_hp'),
-        'force': (cdr.VECTOR3_STAMPED, 'f'),
-    },
-    'classical_es': {
-        '/clock': (cdr.CLOCK, None),
-        'state': (cdr.POINT_STAMPED, 'x'),
-        'signal': (cdr.FLOAT64, 'y'),
-        'eta': (cdr.FLOAT64, 'eta'),
-        'signal_hp': (cdr.FLOAT64, 'y_hp'),
-        'theta': (cdr.FLOAT64, 'theta'),
-        'theta_hat': (cdr.FLOAT64, 'theta_hat'),
-        'amplitude': (cdr.FLOAT64, 'a'),
-    },
-}
-#: per graph, the stamped topic that names the graph's namespace in a bag and whose
-#: samples are the run's (the plant's state)
-STATE_TOPIC = {'source_seeking': 'position', 'classical_es': 'state'}
-#: the source-seeking graph's topics (kept for the callers from before issue 5)
-GRAPH_TOPICS = TOPICS['source_seeking']
-
-
-def graph_topics(graph: str = 'source_seeking') -> dict:
-    """The topics of ``graph`` (:data:`TOPICS`): {relative name: (type, Trajectory key)}."""
-    try:
-        return TOPICS[graph]
-    except KeyError:
-        raise BagError(f'graph {graph!r}: expected one of {", ".join(TOPICS)}') from None
-
-
-FRAME_ID = 'world'
-
-
-def resolve_topic(name: str, namespace: str = '/') -> str:
-    """The absolute name of a topic name in a node's namespace ('~' is not supported)."""
-    if name.startswith('/'):
-        return name
-    ns = '/' + namespace.strip('/') if namespace.strip('/') else ''
-    return f'{ns}/{name}'
-
-
-def step_stamp_ns(k, h: float) -> int:
-    """The stamp t_k = k h of sample k in ns (rounded to the nearest ns)."""
-    return int(round(k * h * 1e9))
-
-
-_STORED_FROM = '# scenario stored by esdi_ros from '
-
-
-def scenario_yaml(sc) -> str:
-    """The scenario as stored in a bag: its complete validated parameter document, after
-    a comment line naming the file it came from."""
-    return (f'{_STORED_FROM}{sc.source}\n'
-            + yaml.safe_dump(sc.to_document(use_sim_time=True), sort_keys=False, default_flow_style=None))
-
-
-def load_scenario_yaml(text: str, source: str):
-    """The Scenario of a bag's stored scenario YAML (``source`` names it in messages,
-    with the original file if the YAML says)."""
-    from . import scenario
-    first = text.split('\n', 1)[0]
-    if first.startswith(_STORED_FROM):
-        source = f'{first[len(_STORED_FROM):].strip()} (stored in {source})'
-    try:
-        doc = yaml.safe_load(text)
-    except yaml.YAMLError as err:
-        raise BagError(f'{source}: the stored scenario is not valid YAML: {err}') from None
-    return scenario.from_document(doc, source)
-
-
-def write_trajectory(path, traj, namespace: str = '/', qos: dict | None = None, **kw) -> dict:
-    """Write a :class:`~esdi_ros.core.simulate.Trajectory` (digital model, either graph)
-    as the bag a lockstep run of its node graph records: the topics of
-    :data:`TOPICS` [graph], one message each per sample k with stamp and log time t_k,
-    in the order the graph publishes them within a step, and a last /clock t_N (the
-    plant publishes it when the run is complete); the scenario attached.  ``qos`` maps
-    relative topic names to offered QoS profile lists (default: :func:`graph_qos`);
-    ``kw`` go to :class:`BagWriter`."""
-    sc = traj.scenario
-    topics = graph_topics(sc.graph)
-    qos = graph_qos(sc.graph) if qos is None else qos
-    att = {SCENARIO_ATTACHMENT: ('application/yaml', scenario_yaml(sc).encode('utf-8'))}
-    encoders = []
-    for rel, (type_name, key) in topics.items():
-        if type_name == cdr.CLOCK:
-            def enc(k, t):
-                return cdr.encode_clock(t)
-        elif type_name == cdr.FLOAT64:
-            def enc(k, t, col=traj.data[key].tolist()):
-                return cdr.encode_float64(col[k])
-        else:
-            def enc(k, t, col=traj.data[key].tolist()):
-                return cdr.encode_stamped(t, FRAME_ID, col[k][0], col[k][1], 0.0)
-        encoders.append((resolve_topic(rel, namespace), type_name, enc, qos.get(rel, (QosProfile(),))))
-    with BagWriter(path, attachments=att, **kw) as w:
-        for name, type_name, _, offered in encoders:
-            w.add_topic(name, type_name, offered)
-        n = len(traj.t)
-        for k in range(n):
-            t = step_stamp_ns(k, sc.h)
-            for name, _, enc, _ in encoders:
-                w.write(name, t, enc(k, t))
-        t = step_stamp_ns(n, sc.h)
-        w.write(resolve_topic('/clock', namespace), t, cdr.encode_clock(t))
-    return w.metadata()
-
-
-def graph_qos(graph: str = 'source_seeking') -> dict:
-    """The QoS profiles the graph's publishers offer, as discovery reports them."""
-    return {rel: (QosProfile(),) for rel in graph_topics(graph)}
-
-
-@dataclass
-class Series:
-    """The messages of one topic: log times (ns), stamps (ns, None for Float64) and
-    values (N, 3) for stamped types, (N,) for Float64 and Clock (the clock in ns)."""
-
-    topic: str
-    type: str
-    log_time: object
-    stamp: object
-    values: object
-
-    @property
-    def t(self):
-        """Log times in seconds."""
-        import numpy as np
-        return np.asarray(self.log_time, dtype=np.int64) / 1e9
-
-    def __len__(self):
-        return len(self.log_time)
-
-
-@dataclass
-class Run:
-    """A recorded run: the series of each graph topic (keyed by relative name), the
-    bag's scenario (or None), the reader (for counts and notes), the namespace and the
-    graph (:data:`TOPICS`)."""
-
-    path: str
-    series: dict
-    scenario: object
-    reader: BagReader
-    namespace: str
-    graph: str = 'source_seeking'
-
-    def __getitem__(self, rel):
-        return self.series[rel]
-
-    @property
-    def topics(self) -> dict:
-        """The graph's topics (:func:`graph_topics`)."""
-        return graph_topics(self.graph)
-
-
-def _namespace_of(topics, graph, namespace):
-    if namespace is not None:
-        return namespace
-    state = STATE_TOPIC[graph]
-    cands = sorted(n[:-len(state) - 1] or '/' for n in topics if n.endswith('/' + state))
-    if len(cands) == 1:
-        return cands[0]
-    if not cands:
-        raise BagError(f'no {state} topic in the bag (topics: ' + ', '.join(sorted(topics)) + ')')
-    raise BagError(f'{state} topics in several namespaces ({", ".join(cands)}): choose one with --namespace')
-
-
-def _graph_of(topics, sc) -> str:
-    """The graph of a bag: its scenario's, else the one whose state topic it has."""
-    if sc is not None:
-        return sc.graph
-    found = [g for g, rel in STATE_TOPIC.items() if any(n.endswith('/' + rel) for n in topics)]
-    return found[0] if len(found) == 1 else 'source_seeking'
-
-
-def read_run(path, namespace: str | None = None) -> Run:
-    """Decode the graph topics of a bag into arrays (:class:`Series`); the graph is the
-    stored scenario's (or, without one, the one whose state topic the bag has)."""
-    import numpy as np
-    r = BagReader(path)
-    text = r.scenario_yaml
-    sc = load_scenario_yaml(text, f'{path}:{SCENARIO_ATTACHMENT}') if text is not None else None
-    graph = _graph_of(r.topics, sc)
-    ns = _namespace_of(r.topics, graph, namespace)
-    series = {}
-    for rel, (type_name, _) in graph_topics(graph).items():
-        name = resolve_topic(rel, ns)
-        info = r.topics.get(name)
-        if info is None:
-            continue
-        if info.type != type_name:
-            raise BagError(f'{path}: topic {name} has type {info.type}, expected {type_name}')
-        msgs = r.topic_messages(name)
-        log = np.array([m[LOG] for m in msgs], dtype=np.int64)
-        stamp, vals = cdr.decode_arrays(type_name, [m[DATA] for m in msgs])
-        series[rel] = Series(name, type_name, log, stamp, vals)
-    return Run(str(path), series, sc, r, ns, graph)

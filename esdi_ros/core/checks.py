@@ -1,4 +1,4 @@
-"""Checks of a recorded run (a bag, see :mod:`esdi_ros.core.bag`), of either graph.
+"""Checks of a recorded run (a bag, see :mod:`esdi_ros.core.recording`), of either graph.
 
 :func:`check_run` answers, from the bag alone (it carries its scenario), for the
 source-seeking graph (Section 4):
@@ -44,19 +44,19 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy import optimize
 
-from . import averaging, landscape, simulate
-from .bag import Run, step_stamp_ns
+from . import averaging, graphs, landscape, simulate
+from .recording import Run, step_stamp_ns
 from .errors import EsdiError
 
 #: default tolerance (m) for "converged" and "within the final centre"; a trapped orbit
 #: of Fig. 4 (a = 1/2) sits ~2.7 m from the source, a converged one (a = 1) ~1e-3 m
-TOLERANCE = 0.5
+TOLERANCE = graphs.GRAPHS['source_seeking'].tolerance            # 0.5 m
 #: the classical graph's default tolerance (units of theta) for "converged" / "trapped"
 #: and "within the final mean": the two maximizers of psi_bar_0.4 (-0.4985, 0.9329) are
 #: 1.43 apart, psi's (-0.6, 1) 1.6; the last-period mean of theta_hat ends 0.022 from
 #: -0.4985 (a = 0.4, 2500 s) and 0.0075 from 0.7791 (a = 0.7, 6000 s) at h = 0.4 s, and
 #: oscillates +-0.1 about it at the dither frequency
-ES_TOLERANCE = 0.1
+ES_TOLERANCE = graphs.GRAPHS['classical_es'].tolerance            # 0.1
 #: whole dither periods (2 pi / eps = 628 s) the classical check averages theta_hat over
 ES_PERIODS = 1
 #: default tolerance (m) between a lockstep recording and its offline re-simulation:
@@ -94,7 +94,7 @@ class TopicCheck:
 
 
 def topic_check(series, h: float) -> TopicCheck:
-    """Gaps, duplicates and off-grid times of one :class:`~esdi_ros.core.bag.Series`:
+    """Gaps, duplicates and off-grid times of one :class:`~esdi_ros.core.recording.Series`:
     sample k must have log time t_k = k h (ns, :func:`step_stamp_ns`) and every k from 0
     to the last one must occur exactly once."""
     log = np.asarray(series.log_time, dtype=np.int64)
@@ -180,8 +180,9 @@ def _conclude(report: dict, messages_ok: bool, outcome_ok: bool, resim: dict | N
 
 
 def default_tolerance(graph: str) -> float:
-    """:data:`TOLERANCE` (m) for source seeking, :data:`ES_TOLERANCE` for classical ES."""
-    return ES_TOLERANCE if graph == 'classical_es' else TOLERANCE
+    """The graph's tolerance for "converged" (:data:`TOLERANCE` m for source seeking,
+    :data:`ES_TOLERANCE` for classical ES; :mod:`esdi_ros.core.graphs`)."""
+    return graphs.graph(graph).tolerance
 
 
 def message_checks(run: Run, h: float) -> tuple:
@@ -208,10 +209,9 @@ def _validated(run: Run, tolerance, match_tolerance, expect):
         raise CheckError(f'{run.path}: the scenario {sc.source} runs the {sc.graph} graph, but the bag '
                          f'holds the {run.graph} graph\'s topics')
     tolerance = default_tolerance(sc.graph) if tolerance is None else tolerance
-    unit = 'of metres' if sc.graph == 'source_seeking' else '(in units of theta)'
     for name, value in (('tolerance', tolerance), ('match tolerance', match_tolerance)):
         if not (np.isfinite(value) and value > 0):
-            raise CheckError(f'{name} = {value!r}: expected a positive number {unit}')
+            raise CheckError(f'{name} = {value!r}: expected a positive number (in {sc.spec.tolerance_unit})')
     return sc, tolerance
 
 
@@ -219,11 +219,17 @@ def check_run(run: Run, resim=None, tolerance: float | None = None, match_tolera
               expect: str = 'converged') -> dict:
     """The report of a recorded run (module docstring) as a JSON-ready dict; ``passed``
     and ``checks`` give the verdicts.  ``resim`` is a scenario to re-simulate offline
-    (None: no re-simulation); ``tolerance`` None: :func:`default_tolerance`.  A
-    classical-ES run goes to :func:`check_es_run`."""
+    (None: no re-simulation); ``tolerance`` None: :func:`default_tolerance`.  The
+    graph's ``impl['check']`` does it: :func:`check_ss_run`, :func:`check_es_run`."""
+    if run.scenario is None:
+        raise CheckError(f'{run.path}: the bag stores no scenario; pass --scenario FILE')
+    return run.scenario.spec.function('check')(run, resim, tolerance, match_tolerance, expect)
+
+
+def check_ss_run(run: Run, resim=None, tolerance: float | None = None, match_tolerance: float = MATCH_TOLERANCE,
+                 expect: str = 'converged') -> dict:
+    """The report of a recorded source-seeking run (module docstring), as :func:`check_run`."""
     sc, tolerance = _validated(run, tolerance, match_tolerance, expect)
-    if sc.graph == 'classical_es':
-        return check_es_run(run, resim, tolerance, match_tolerance, expect)
     if 'position' not in run.series or len(run['position']) == 0:
         raise CheckError(f'{run.path}: no position messages')
     h = sc.h
@@ -257,7 +263,7 @@ def check_run(run: Run, resim=None, tolerance: float | None = None, match_tolera
         'messages': {rel: c.as_dict() for rel, c in topics.items()}, 'message_count_spread': int(spread),
     }
     return _conclude(report, messages_ok, _outcome(expect, converged, d_local, tolerance),
-                     None if resim is None else resimulate(run, resim, match_tolerance))
+                     None if resim is None else resimulate_ss(run, resim, match_tolerance))
 
 
 def _sample_indices(run: Run, series, h: float):
@@ -278,11 +284,14 @@ def _resimulated(run: Run, sc, n: int):
 
 
 def resimulate(run: Run, sc, match_tolerance: float = MATCH_TOLERANCE) -> dict:
-    """Run ``sc`` offline for as many samples as the bag's positions and compare:
-    the largest |q_recorded(t_k) - q_simulated(t_k)| over the recorded samples k
-    (classical ES: :func:`resimulate_es`)."""
-    if run.graph == 'classical_es':
-        return resimulate_es(run, sc, match_tolerance)
+    """Run ``sc`` offline for as many samples as the bag has and compare the recorded
+    state with it (``impl['resimulate']`` of the graph: :func:`resimulate_ss`, :func:`resimulate_es`)."""
+    return run.spec.function('resimulate')(run, sc, match_tolerance)
+
+
+def resimulate_ss(run: Run, sc, match_tolerance: float = MATCH_TOLERANCE) -> dict:
+    """Source seeking: the largest |q_recorded(t_k) - q_simulated(t_k)| over the recorded
+    position samples k."""
     pos = run['position']
     k = _sample_indices(run, pos, sc.h)
     tr = _resimulated(run, sc, int(k.max()) + 1)
@@ -357,7 +366,7 @@ def ascent_maximizer_1d(land, field, a: float, theta: float):
     return float(maxima[np.argmin(np.abs(maxima - theta))])
 
 
-def check_es_run(run: Run, resim=None, tolerance: float = ES_TOLERANCE, match_tolerance: float = MATCH_TOLERANCE,
+def check_es_run(run: Run, resim=None, tolerance: float | None = None, match_tolerance: float = MATCH_TOLERANCE,
                  expect: str = 'converged') -> dict:
     """The report of a recorded classical-ES run (module docstring), as :func:`check_run`."""
     sc, tolerance = _validated(run, tolerance, match_tolerance, expect)

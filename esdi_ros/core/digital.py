@@ -160,6 +160,8 @@ class ForceLaw:
         """(feedforward mu/eps^2 u'', boundary factor |u'| nu) at t, each (..., 2); the
         means over [t, t + hold) when ``hold`` > 0 (class docstring)."""
         m, eps, h = self.manifold, self.epsilon, self.hold
+        if np.ndim(t) == 0:
+            return self._terms_at(float(t))
         tau = self.tau(t)
         if h == 0:
             return (self.mu / eps**2) * m.ddu(tau), m.scaled_normal(tau)
@@ -167,6 +169,30 @@ class ForceLaw:
         ff = (self.mu / (eps * h)) * (m.du(tau1) - m.du(tau))
         d = (eps / h) * (m.u(tau1) - m.u(tau))
         return ff, m.orientation * np.stack([d[..., 1], -d[..., 0]], axis=-1)
+
+    def _terms_at(self, t: float) -> tuple:
+        """:meth:`terms` at one time t: the same formulas on Python floats
+        (:meth:`Manifold.point <esdi_ros.core.manifolds.Manifold.point>`), each term a
+        (2,) array.  Every caller with one t (the controller node, ``run_digital(per_node=
+        True)``) takes this path, so they compute the same bits."""
+        m, eps, h = self.manifold, self.epsilon, self.hold
+        tau = t / eps + self.phase
+        if h == 0:
+            a1, a2 = m.point(tau, 2)
+            d1, d2 = m.point(tau, 1)
+            o = m.orientation
+            g = self.mu / eps**2
+            return np.array((g * a1, g * a2)), np.array((o * d2, -o * d1))
+        tau1 = (t + h) / eps + self.phase
+        p1, p2 = m.point(tau1, 1)
+        q1, q2 = m.point(tau, 1)
+        g = self.mu / (eps * h)
+        u1, u2 = m.point(tau1, 0)
+        w1, w2 = m.point(tau, 0)
+        r = eps / h
+        d1, d2 = r * (u1 - w1), r * (u2 - w2)
+        o = m.orientation
+        return np.array((g * (p1 - q1), g * (p2 - q2))), np.array((o * d2, -o * d1))
 
     def force(self, t, y_hp, scale=1.0):
         """f at time t (s) for the high-passed measurement y_hp = y - eta, (..., 2) in N.

@@ -22,6 +22,8 @@ without a division (the factor that eq. 21 needs).
 """
 from __future__ import annotations
 
+import cmath
+import functools
 from dataclasses import dataclass
 
 import numpy as np
@@ -87,8 +89,24 @@ class Manifold:
         n = self.scaled_normal(tau)
         return n / np.linalg.norm(n, axis=-1, keepdims=True)
 
+    # -- evaluation at one tau (Python floats: the nodes, one sample at a time) -------
+    @functools.cached_property
+    def _terms(self):
+        """[(k, c_k)] as Python numbers, for :meth:`point`."""
+        return [(int(k), complex(c)) for k, c in zip(self.wavenumbers, self.coefficients)]
+
+    def point(self, tau: float, order: int = 0) -> tuple:
+        """The ``order``-th derivative of u at one parameter tau (order -1: U), as a
+        pair of floats: the same series as :meth:`u` / :meth:`du` / :meth:`ddu` / :meth:`U`
+        summed with ``cmath`` instead of numpy arrays (about 20x cheaper for one point;
+        equal to them to rounding, ~1e-16 relative)."""
+        z = 0j
+        for k, c in self._terms:
+            z += c * (1j * k) ** order * cmath.exp(1j * k * tau)
+        return z.real, z.imag
+
     # -- geometry ------------------------------------------------------------------
-    @property
+    @functools.cached_property
     def _signed_area(self):
         return float(np.pi * np.sum(self.wavenumbers * np.abs(self.coefficients) ** 2))
 

@@ -229,7 +229,7 @@ NODE_SPECS: dict[str, list[Spec]] = {
     'recorder': [
         _s('bag', '', 'directory of the rosbag2 bag to write (MCAP); an existing path is refused'),
         _s('topics', [''], "topics to record; relative names resolve in the recorder's namespace; [''] = the "
-           "topics of the stored scenario's graph (esdi_ros.core.bag.TOPICS; source_seeking without a "
+           "topics of the stored scenario's graph (its recorded topics, esdi_ros.core.graphs; source_seeking without a "
            'scenario)', min_length=1),
         _s('scenario_file', '', 'scenario file to store in the bag (default: the --params-file that is '
            'a scenario, if any); its sample rate and plant mode replace sample_rate and mode here'),

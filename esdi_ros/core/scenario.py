@@ -26,22 +26,16 @@ from typing import Any, Iterable
 import numpy as np
 import yaml
 
-from . import fields, manifolds
+from . import fields, graphs, manifolds
 from .digital import ForceLaw, PlantStep, SISO_A
 from .errors import EsdiError, ParameterError, ScenarioError
 from .params import (FIELD_OWNERS, FIELD_TYPE, MANIFOLD_OWNERS, MANIFOLD_TYPE, USE_SIM_TIME,
                      Spec, field_kwargs, manifold_kwargs, specs_for)
 
-#: graph name -> the nodes it runs (in start order; the plant last)
-GRAPHS = {
-    'source_seeking': ('sensor', 'highpass', 'controller', 'plant'),
-    'classical_es': ('highpass', 'es_controller', 'siso_plant'),
-}
-#: the node of each graph that owns the clock
-PLANT_OF = {'source_seeking': 'plant', 'classical_es': 'siso_plant'}
-#: nodes that may run with either graph (their sections are validated when present)
-OPTIONAL_NODES = ('recorder', 'replay', 'field_map')
-ESDI_SPECS = [Spec('graph', 'source_seeking', 'which node graph the scenario runs', choices=tuple(GRAPHS))]
+#: nodes that may run with any graph (their sections are validated when present)
+OPTIONAL_NODES = tuple(n.name for n in graphs.TOOL_NODES)
+ESDI_SPECS = [Spec('graph', graphs.DEFAULT_GRAPH, 'which node graph the scenario runs (esdi_ros.core.graphs)',
+                   choices=tuple(graphs.GRAPHS))]
 SHARED = '/**'
 #: minimum samples per period of the dither's highest harmonic
 MIN_SAMPLES_PER_DITHER_PERIOD = 20
@@ -110,12 +104,17 @@ class Scenario:
 
     # -- accessors ------------------------------------------------------------------
     @property
+    def spec(self) -> graphs.GraphSpec:
+        """The description of the scenario's node graph (:mod:`esdi_ros.core.graphs`)."""
+        return graphs.GRAPHS[self.graph]
+
+    @property
     def nodes(self) -> tuple:
-        return GRAPHS[self.graph]
+        return self.spec.node_names
 
     @property
     def plant_node(self) -> str:
-        return PLANT_OF[self.graph]
+        return self.spec.plant
 
     def node(self, name: str) -> dict:
         if name in self.values:
@@ -139,7 +138,7 @@ class Scenario:
         return int(round(self.duration / self.h))
 
     def field(self) -> fields.Field:
-        return field_of(self.node('sensor' if self.graph == 'source_seeking' else 'siso_plant'))
+        return field_of(self.node(self.spec.field_node))
 
     def manifold(self) -> manifolds.Manifold:
         return manifold_of(self.node('controller'))
@@ -160,10 +159,9 @@ class Scenario:
         return plant_step_of(self.node('plant'), self.h)
 
     def dither_period(self) -> float:
-        """Period of the dither in seconds: 2 pi epsilon (Section 4) or 2 pi / epsilon (Section 3)."""
-        if self.graph == 'source_seeking':
-            return 2 * np.pi * self.node('controller')['epsilon']
-        return 2 * np.pi / self.node('es_controller')['epsilon']
+        """Period of the dither in seconds: 2 pi epsilon (Section 4) or 2 pi / epsilon (Section 3)
+        (:attr:`GraphSpec.dither_period <esdi_ros.core.graphs.GraphSpec>`)."""
+        return self.spec.dither_period(self.values)
 
     # -- derived scenarios and files ---------------------------------------------------
     def with_overrides(self, sets: Iterable[str]) -> 'Scenario':
@@ -258,12 +256,12 @@ def _build(doc, source, overrides=(), strict=True) -> Scenario:
     for k in esdi:
         if k not in {s.name for s in ESDI_SPECS}:
             raise ScenarioError(f'{source}: esdi.{k}: unknown key; allowed: graph')
-    graph = ESDI_SPECS[0].validate(esdi.get('graph', 'source_seeking'), f'{source}: esdi.', strict)
+    graph = ESDI_SPECS[0].validate(esdi.get('graph', graphs.DEFAULT_GRAPH), f'{source}: esdi.', strict)
     shared = secs.pop(SHARED, {})
-    graph_nodes = GRAPHS[graph]
+    graph_nodes = graphs.GRAPHS[graph].node_names
     for name in secs:
         if name not in graph_nodes and name not in OPTIONAL_NODES:
-            other = [g for g, nodes in GRAPHS.items() if name in nodes]
+            other = [g.name for g in graphs.GRAPHS.values() if name in g.node_names]
             why = f'it belongs to the {other[0]} graph' if other else 'unknown section'
             raise ScenarioError(f'{source}: section {name!r}: {why}; the {graph} graph has the nodes '
                                 f'{", ".join(graph_nodes)} (optional: {", ".join(OPTIONAL_NODES)}; '
@@ -319,7 +317,7 @@ def _build(doc, source, overrides=(), strict=True) -> Scenario:
         for spec in table.values():
             if spec.name not in vals and spec.name != 'use_sim_time':
                 vals[spec.name] = tuple(spec.default) if isinstance(spec.default, list) else spec.default
-        if vals.pop('use_sim_time', False) and name == PLANT_OF[graph]:
+        if vals.pop('use_sim_time', False) and name == graphs.GRAPHS[graph].plant:
             raise ScenarioError(f'{where}use_sim_time = True: the {name} publishes /clock and must run '
                                 'on wall-clock time (remove the key)')
         (values if name in graph_nodes else extra)[name] = vals
@@ -332,19 +330,35 @@ def _build(doc, source, overrides=(), strict=True) -> Scenario:
     return sc
 
 
+def check_source_seeking(sc: Scenario) -> tuple:
+    """The source-seeking graph's consistency (a 2-D field, a valid manifold and force law);
+    returns (the shortest period the sample rate must resolve, its description)."""
+    m = sc.manifold()
+    sc.force_law()
+    if sc.field().dim != 2:
+        raise ParameterError('sensor.field.type: source seeking needs a 2-D field')
+    per = 2 * np.pi * sc.values['controller']['epsilon'] / m.max_harmonic
+    return per, f'the dither period of the highest harmonic, 2 pi epsilon / {m.max_harmonic}'
+
+
+def check_classical_es(sc: Scenario) -> tuple:
+    """The classical graph's consistency (a 1-D field); returns (the shortest period the
+    sample rate must resolve, its description)."""
+    if sc.field().dim != 1:
+        raise ParameterError('siso_plant.field.type: the classical loop needs a 1-D field')
+    per = 2 * np.pi / sc.values['es_controller']['epsilon']
+    tr, det = float(np.trace(SISO_A)), float(np.linalg.det(SISO_A))
+    disc = tr * tr / 4 - det            # closed form: eigvals of the double root are inexact
+    fastest = abs(tr) / 2 + np.sqrt(disc) if disc >= 0 else np.sqrt(det)
+    return min(per, MIN_SAMPLES_PER_DITHER_PERIOD / fastest), \
+        'the dither period 2 pi / epsilon and 20 / (fastest plant rate)'
+
+
 def _check_consistency(sc: Scenario):
     src = sc.source
     try:
-        if sc.graph == 'source_seeking':
-            sc.field()
-            m = sc.manifold()
-            sc.force_law()
-            if sc.field().dim != 2:
-                raise ParameterError('sensor.field.type: source seeking needs a 2-D field')
-        else:
-            f = sc.field()
-            if f.dim != 1:
-                raise ParameterError('siso_plant.field.type: the classical loop needs a 1-D field')
+        sc.field()
+        per, what = sc.spec.function('consistency')(sc)
     except EsdiError as err:
         raise ScenarioError(f'{src}: {err}') from err
     plant = sc.plant_node
@@ -352,17 +366,6 @@ def _check_consistency(sc: Scenario):
     if len(set(rates.values())) > 1:
         raise ScenarioError(f'{src}: sample_rate differs between nodes {rates}; set it once under /**')
     h = sc.h
-    if sc.graph == 'source_seeking':
-        eps = sc.values['controller']['epsilon']
-        per = 2 * np.pi * eps / m.max_harmonic
-        what = f'the dither period of the highest harmonic, 2 pi epsilon / {m.max_harmonic}'
-    else:
-        per = 2 * np.pi / sc.values['es_controller']['epsilon']
-        tr, det = float(np.trace(SISO_A)), float(np.linalg.det(SISO_A))
-        disc = tr * tr / 4 - det            # closed form: eigvals of the double root are inexact
-        fastest = abs(tr) / 2 + np.sqrt(disc) if disc >= 0 else np.sqrt(det)
-        per = min(per, MIN_SAMPLES_PER_DITHER_PERIOD / fastest)
-        what = 'the dither period 2 pi / epsilon and 20 / (fastest plant rate)'
     n = per / h
     if n < MIN_SAMPLES_PER_DITHER_PERIOD * (1 - 1e-9):          # rounding of eigvals / periods
         raise ScenarioError(

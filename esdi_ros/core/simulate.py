@@ -18,7 +18,7 @@ from dataclasses import dataclass, field as dc_field, replace
 import numpy as np
 from scipy.integrate import solve_ivp
 
-from . import digital, dynamics
+from . import digital, dynamics, graphs
 from .errors import ParameterError
 from .scenario import Scenario
 from .sensor import SensorNoise
@@ -109,7 +109,48 @@ def _steps(sc: Scenario, duration):
 # --- source seeking --------------------------------------------------------------
 
 def run_digital(sc: Scenario, duration: float | None = None, per_node: bool = False) -> Trajectory:
-    """The node graph's digital loop (module docstring of :mod:`esdi_ros.core.digital`).
+    """The digital loop of the scenario's node graph (:func:`run_ss_digital`,
+    :func:`run_es_digital`: ``impl['digital']`` of :mod:`esdi_ros.core.graphs`)."""
+    return sc.spec.function('digital')(sc, duration, per_node)
+
+
+def run_continuous(sc: Scenario, duration: float | None = None, method: str = 'RK45',
+                   rtol: float = 1e-8, atol: float = 1e-10) -> Trajectory:
+    """The continuous model (eq. 25, or eq. 6 for classical ES) sampled at t_k = k h."""
+    return sc.spec.function('continuous')(sc, duration, method, rtol, atol)
+
+
+def run_averaged(sc: Scenario, duration: float | None = None, **kw) -> Trajectory:
+    """The averaged system (eq. 33; eq. 16 for classical ES) sampled at t_k = k h
+    (keywords: :func:`run_ss_averaged`, :func:`run_es_averaged`)."""
+    return sc.spec.function('averaged')(sc, duration, **kw)
+
+
+def report(tr: 'Trajectory') -> dict:
+    """The end-of-run figures of a simulated trajectory (``esdi simulate``'s report):
+    ``impl['sim_report']`` of its graph."""
+    return tr.scenario.spec.function('sim_report')(tr)
+
+
+def ss_report(tr: 'Trajectory') -> dict:
+    """Source seeking: the final position and the orbit over the last dither periods."""
+    return {'final_position': [float(x) for x in tr.final['q']], **tr.orbit().as_dict()}
+
+
+def es_report(tr: 'Trajectory') -> dict:
+    """Classical ES: the final theta_hat and its mean over the last whole dither period."""
+    sc = tr.scenario
+    out = {'final_theta_hat': float(tr.final['theta_hat'])}
+    period = sc.dither_period()
+    if tr.t[-1] + sc.h >= period:
+        # theta_hat oscillates with the dither: its mean over the last whole period
+        last = tr.t >= tr.t[-1] + sc.h - period
+        out['theta_hat_mean_last_period'] = float(np.mean(tr.theta_hat[last]))
+    return out
+
+
+def run_ss_digital(sc: Scenario, duration: float | None = None, per_node: bool = False) -> Trajectory:
+    """The source-seeking graph's digital loop (module docstring of :mod:`esdi_ros.core.digital`).
 
     ``per_node=True`` calls each node's step function once per sample, exactly as the
     graph does.  The default computes the same steps faster: the known functions of time
@@ -117,8 +158,6 @@ def run_digital(sc: Scenario, duration: float | None = None, per_node: bool = Fa
     call, psi by ``Field.psi_point`` and the plant / filter steps with the coefficients of
     ``PlantStep`` and ``highpass_decay`` in scalar arithmetic.  Both agree to rounding
     (~1e-13 m; test_simulate.py checks 1e-12)."""
-    if sc.graph == 'classical_es':
-        return run_es_digital(sc, duration, per_node)
     n, t, field, law, plant, decay, noise, q, v, eta = _digital_setup(sc, duration)
     if not per_node:
         return _run_digital_fast(sc, t, field, law, plant, decay, noise, q, v, eta)
@@ -178,11 +217,9 @@ def _source_seeking_setup(sc):
     return p0, hp, x0
 
 
-def run_continuous(sc: Scenario, duration: float | None = None, method: str = 'RK45',
-                   rtol: float = 1e-8, atol: float = 1e-10) -> Trajectory:
-    """The continuous model (eq. 25, or eq. 6 for classical ES) sampled at t_k = k h."""
-    if sc.graph == 'classical_es':
-        return run_es_continuous(sc, duration, method, rtol, atol)
+def run_ss_continuous(sc: Scenario, duration: float | None = None, method: str = 'RK45',
+                      rtol: float = 1e-8, atol: float = 1e-10) -> Trajectory:
+    """The continuous model eq. (25) sampled at t_k = k h."""
     n = _steps(sc, duration)
     h = sc.h
     if sc.node('sensor')['noise_std'] > 0:
@@ -199,15 +236,13 @@ def run_continuous(sc: Scenario, duration: float | None = None, method: str = 'R
                       sc, f'continuous ({method})', {'q': x[n, 0:2], 'v': x[n, 2:4], 'eta': x[n, 4]})
 
 
-def run_averaged(sc: Scenario, duration: float | None = None, rtol: float = 1e-8,
-                 atol: float = 1e-10, transform_initial: bool = True) -> Trajectory:
-    """The averaged system (eq. 33; eq. 16 for classical ES) sampled at t_k = k h.
+def run_ss_averaged(sc: Scenario, duration: float | None = None, rtol: float = 1e-8,
+                    atol: float = 1e-10, transform_initial: bool = True) -> Trajectory:
+    """The averaged system eq. (33) sampled at t_k = k h.
 
     For source seeking the averaged state approximates q~ of eq. (26), so by default it
     starts from the transformed initial state (q~(0), q~'(0)) (eq. 37) of the dither that
     the mass actually traces, (mu/m) u, with the averaged gain (mu/m) c (eq. 24)."""
-    if sc.graph == 'classical_es':
-        return run_es_averaged(sc, duration, rtol, atol)
     n = _steps(sc, duration)
     h = sc.h
     p0, hp, x0 = _source_seeking_setup(sc)
@@ -256,8 +291,9 @@ def run_batch(sc: Scenario, initial_positions=None, scales=None, duration: float
     ``initial_positions`` (B, 2) and/or ``scales`` (B,), which multiply the dither curve
     u (for a disk: radii scale * a).  Only the orbit statistics over the final window are
     kept (running sums of q and |q|^2), so memory is O(B)."""
-    if sc.graph != 'source_seeking':
-        raise ParameterError('batch runs are implemented for the source_seeking graph')
+    if not sc.spec.has('batch'):
+        have = [g.name for g in graphs.GRAPHS.values() if g.has('batch')]
+        raise ParameterError(f'batch runs are implemented for the {", ".join(have)} graph, not {sc.graph}')
     n = _steps(sc, duration)
     h = sc.h
     p0, hp, _ = _source_seeking_setup(sc)

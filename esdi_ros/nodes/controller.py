@@ -7,7 +7,7 @@ publishes ``force`` (geometry_msgs/Vector3Stamped, f_k in N, stamp t_k, frame ``
 The k-th signal_hp is paired with the k-th position stamp, first in first out: both
 topics are reliable and ordered, and each carries one message per sample, so the pairs
 are exact in lockstep, and in realtime as long as the controller lags by fewer than
-:data:`~esdi_ros.nodes.common.DATA_DEPTH` samples (beyond that the oldest stamps are
+:data:`~esdi_ros.nodes.messages.DATA_DEPTH` samples (beyond that the oldest stamps are
 dropped with a warning).  The force law is
 :func:`esdi_ros.core.scenario.force_law_of` (the object ``esdi simulate`` uses),
 evaluated at t_k = k h with k recovered from the stamp; with ``hold_average`` it holds
@@ -46,10 +46,13 @@ from visualization_msgs.msg import Marker
 
 from ..core.dynamics import transformed
 from ..core.scenario import force_law_of
-from . import common, visual
+from . import runtime, visual
+from .callbacks import guarded
+from .messages import data_qos, read_float64, read_stamped, sample_index, stamped
+from .pairing import StampPairing
 
 
-class Controller(common.EsdiNode):
+class Controller(runtime.EsdiNode):
     """(position stamp, signal_hp) -> force: one ``ForceLaw.force`` (terms, then combine) per pair."""
 
     KEY = 'controller'
@@ -57,32 +60,32 @@ class Controller(common.EsdiNode):
     def build(self, p):
         self.h = 1.0 / p['sample_rate']
         self.law = force_law_of(p, self.h)
-        self.pairs = common.StampPairing(self, self.on_pair, 'position')
-        self.pub = self.create_publisher(Vector3Stamped, 'force', common.data_qos())
-        self.pos_sub = self.create_subscription(PointStamped, 'position', self.on_position, common.data_qos(),
+        self.pairs = StampPairing(self, self.on_pair, 'position')
+        self.pub = self.create_publisher(Vector3Stamped, 'force', data_qos())
+        self.pos_sub = self.create_subscription(PointStamped, 'position', self.on_position, data_qos(),
                                                 raw=True)
-        self.hp_sub = self.create_subscription(Float64, 'signal_hp', self.on_signal_hp, common.data_qos(), raw=True)
+        self.hp_sub = self.create_subscription(Float64, 'signal_hp', self.on_signal_hp, data_qos(), raw=True)
         self.marker_due = visual.Throttle(p['marker_period'])
         self.markers: deque = deque()                   # (t_k, q_k) whose marker is due
         if self.marker_due.enabled:
             self.curve = self.law.manifold.u(np.linspace(0.0, 2 * np.pi, p['marker_points'] + 1))  # closed
-            self.marker_pub = self.create_publisher(Marker, 'dither', common.data_qos())
+            self.marker_pub = self.create_publisher(Marker, 'dither', data_qos())
 
-    @common.guarded
+    @guarded
     def on_position(self, data: bytes):
-        t_ns, x, y, _ = common.read_stamped(data)
+        t_ns, x, y, _ = read_stamped(data)
         if self.marker_due.due(t_ns):
             self.markers.append((t_ns, np.array((x, y))))
-        self.pairs.stamp((t_ns, self.law.terms(common.sample_index(t_ns, self.h) * self.h)))
+        self.pairs.stamp((t_ns, self.law.terms(sample_index(t_ns, self.h) * self.h)))
 
-    @common.guarded
+    @guarded
     def on_signal_hp(self, data: bytes):
-        self.pairs.signal(common.read_float64(data))
+        self.pairs.signal(read_float64(data))
 
-    def on_pair(self, stamped, y_hp: float):
-        t_ns, (ff, nrm) = stamped
+    def on_pair(self, item, y_hp: float):
+        t_ns, (ff, nrm) = item                              # (t_k, law.terms(t_k)) of on_position
         f = self.law.combine(ff, nrm, y_hp)                 # = law.force(t_k, y_hp)
-        self.pub.publish(common.stamped(t_ns, float(f[0]), float(f[1])))
+        self.pub.publish(stamped(t_ns, float(f[0]), float(f[1])))
         while self.markers and self.markers[0][0] < t_ns:         # its stamp was dropped (realtime lag)
             self.markers.popleft()
         if self.markers and self.markers[0][0] == t_ns:
@@ -90,13 +93,13 @@ class Controller(common.EsdiNode):
 
     def publish_marker(self, t_ns: int, q):
         """The dither marker of sample k: u around q^_k = q_k - u(tau_k) (module docstring)."""
-        centre, _ = transformed(self.law, self.law.mu, 0.0, common.sample_index(t_ns, self.h) * self.h, q,
+        centre, _ = transformed(self.law, self.law.mu, 0.0, sample_index(t_ns, self.h) * self.h, q,
                                 np.zeros(2))
         self.marker_pub.publish(visual.dither_marker(t_ns, self.curve + centre))
 
 
 def main(args=None) -> int:
-    return common.main(Controller, args)
+    return runtime.main(Controller, args)
 
 
 if __name__ == '__main__':

@@ -17,7 +17,7 @@ signal_hp is paired with the k-th state stamp, first in first out, as the source
 ``controller`` pairs signal_hp with position stamps: both topics are reliable and ordered
 with one message per sample, so the pairs are exact in lockstep (and in realtime while
 neither queue overflows).
-Publishers keep :data:`esdi_ros.nodes.siso_plant.RECORD_DEPTH` samples (see there).
+Publishers keep :data:`esdi_ros.nodes.messages.RECORD_DEPTH` samples (see there).
 """
 from __future__ import annotations
 
@@ -27,11 +27,13 @@ from geometry_msgs.msg import PointStamped
 from std_msgs.msg import Float64
 
 from ..core.digital import EsControllerStep
-from . import common
-from .siso_plant import publisher_qos
+from . import runtime
+from .callbacks import guarded
+from .messages import data_qos, float64, read_float64, read_stamped, record_qos, sample_index
+from .pairing import StampPairing
 
 
-class EsController(common.EsdiNode):
+class EsController(runtime.EsdiNode):
     """(state stamp, signal_hp) -> theta, theta_hat, amplitude: one ``EsControllerStep`` per pair."""
 
     KEY = 'es_controller'
@@ -41,33 +43,33 @@ class EsController(common.EsdiNode):
         decay_rate = p['epsilon'] ** 2 if p['amplitude_decay'] else 0.0
         self.es = EsControllerStep(p['epsilon'], p['omega_l'], p['k'], self.h, decay_rate)
         self.theta_hat, self.xi, self.a = float(p['theta_hat0']), float(p['xi0']), float(p['amplitude'])
-        self.pairs = common.StampPairing(self, self.on_pair, 'state')
-        qos, out = common.data_qos(), publisher_qos()
+        self.pairs = StampPairing(self, self.on_pair, 'state')
+        qos, out = data_qos(), record_qos()
         self.theta_pub = self.create_publisher(Float64, 'theta', out)
         self.theta_hat_pub = self.create_publisher(Float64, 'theta_hat', out)
         self.amplitude_pub = self.create_publisher(Float64, 'amplitude', out)
         self.state_sub = self.create_subscription(PointStamped, 'state', self.on_state, qos, raw=True)
         self.hp_sub = self.create_subscription(Float64, 'signal_hp', self.on_signal_hp, qos, raw=True)
 
-    @common.guarded
+    @guarded
     def on_state(self, data: bytes):
-        self.pairs.stamp(common.read_stamped(data)[0])
+        self.pairs.stamp(read_stamped(data)[0])
 
-    @common.guarded
+    @guarded
     def on_signal_hp(self, data: bytes):
-        self.pairs.signal(common.read_float64(data))
+        self.pairs.signal(read_float64(data))
 
     def on_pair(self, t_ns: int, y_hp: float):
-        t = common.sample_index(t_ns, self.h) * self.h
+        t = sample_index(t_ns, self.h) * self.h
         th, a = self.theta_hat, self.a
-        self.theta_pub.publish(common.float64(float(self.es.theta(t, th, a))))
-        self.theta_hat_pub.publish(common.float64(th))
-        self.amplitude_pub.publish(common.float64(a))
+        self.theta_pub.publish(float64(float(self.es.theta(t, th, a))))
+        self.theta_hat_pub.publish(float64(th))
+        self.amplitude_pub.publish(float64(a))
         self.theta_hat, self.xi, self.a = (float(v) for v in self.es(t, th, self.xi, a, y_hp))
 
 
 def main(args=None) -> int:
-    return common.main(EsController, args)
+    return runtime.main(EsController, args)
 
 
 if __name__ == '__main__':

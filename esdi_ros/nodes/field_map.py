@@ -39,7 +39,9 @@ from std_msgs.msg import Float64MultiArray, Header
 
 from ..core import landscape
 from ..core.errors import ParameterError
-from . import common
+from . import runtime
+from .messages import FRAME_ID, stamp_msg
+from .parameters import scenario_of
 
 
 #: the topics this node publishes (``esdi run --field-map --bag`` records them, with the
@@ -53,7 +55,7 @@ def latched_qos():
                       durability=DurabilityPolicy.TRANSIENT_LOCAL)
 
 
-class FieldMap(common.EsdiNode):
+class FieldMap(runtime.EsdiNode):
     """scenario -> field_map, field_map_scale (once, latched)."""
 
     KEY = 'field_map'
@@ -63,8 +65,7 @@ class FieldMap(common.EsdiNode):
         super().setup(argv)
 
     def build(self, p):
-        from .recorder import Recorder             # the same rule for finding the scenario
-        sc = Recorder.scenario_of(p['scenario_file'], self.argv)
+        sc = scenario_of(p['scenario_file'], self.argv)        # the recorder's rule for finding it
         if sc is None:
             raise ParameterError("scenario_file = '': expected a scenario file (or a --params-file that is "
                                  'one, with the esdi section)')
@@ -80,7 +81,7 @@ class FieldMap(common.EsdiNode):
         cells, lo, hi = landscape.occupancy(gv.psi_bar)
         self.map_pub = self.create_publisher(OccupancyGrid, 'field_map', latched_qos())
         self.scale_pub = self.create_publisher(Float64MultiArray, 'field_map_scale', latched_qos())
-        header = Header(stamp=common.stamp_msg(0), frame_id=common.FRAME_ID)
+        header = Header(stamp=stamp_msg(0), frame_id=FRAME_ID)
         info = MapMetaData(map_load_time=header.stamp, resolution=float(p['resolution']), width=w, height=h,
                            origin=Pose(position=Point(x=float(region.x0), y=float(region.y0), z=0.0),
                                        orientation=Quaternion(w=1.0)))
@@ -93,7 +94,7 @@ class FieldMap(common.EsdiNode):
 
 
 def main(args=None) -> int:
-    return common.main(FieldMap, args)
+    return runtime.main(FieldMap, args)
 
 
 if __name__ == '__main__':

@@ -12,10 +12,12 @@ import sys
 from std_msgs.msg import Float64
 
 from ..core.digital import highpass_decay, highpass_step
-from . import common
+from . import runtime
+from .callbacks import guarded
+from .messages import data_qos, float64, read_float64
 
 
-class Highpass(common.EsdiNode):
+class Highpass(runtime.EsdiNode):
     """signal -> eta, signal_hp: one ``highpass_step`` per message."""
 
     KEY = 'highpass'
@@ -25,21 +27,21 @@ class Highpass(common.EsdiNode):
         self.decay = highpass_decay(p['omega_h'], self.h)
         self.eta = float(p['eta0'])
         self.samples = 0
-        self.eta_pub = self.create_publisher(Float64, 'eta', common.data_qos())
-        self.hp_pub = self.create_publisher(Float64, 'signal_hp', common.data_qos())
-        self.sub = self.create_subscription(Float64, 'signal', self.on_signal, common.data_qos(), raw=True)
+        self.eta_pub = self.create_publisher(Float64, 'eta', data_qos())
+        self.hp_pub = self.create_publisher(Float64, 'signal_hp', data_qos())
+        self.sub = self.create_subscription(Float64, 'signal', self.on_signal, data_qos(), raw=True)
 
-    @common.guarded
+    @guarded
     def on_signal(self, data: bytes):
-        y, eta = common.read_float64(data), self.eta
-        self.eta_pub.publish(common.float64(eta))
-        self.hp_pub.publish(common.float64(y - eta))
+        y, eta = read_float64(data), self.eta
+        self.eta_pub.publish(float64(eta))
+        self.hp_pub.publish(float64(y - eta))
         self.eta = highpass_step(eta, y, self.decay)
         self.samples += 1
 
 
 def main(args=None) -> int:
-    return common.main(Highpass, args)
+    return runtime.main(Highpass, args)
 
 
 if __name__ == '__main__':

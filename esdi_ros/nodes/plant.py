@@ -14,139 +14,52 @@ the newest pose's t_k (:class:`esdi_ros.nodes.visual.PathBuffer`).  The message 
 built only when it is due, after the step's samples are out, so the lockstep rate does
 not notice it (README: 10 s of Fig. 4 with and without the path).
 
-Start
-    The plant publishes sample 0 only when the graph is up and matched: every node in
-    ``wait_for`` has sent its readiness report and all endpoints among them are matched
-    (:mod:`esdi_ros.nodes.common`, "readiness handshake").  After ``start_timeout`` s
-    without that it stops with an error that lists what is missing.
-
-``mode: lockstep`` (default)
-    Step k -> k+1 happens when the force stamped t_k arrives, never otherwise, so the
-    run is deterministic and equals ``esdi simulate`` bit for bit.  A force with any
-    other stamp (a lost, duplicated or reordered sample) stops the plant with an error;
-    so does waiting longer than ``step_timeout`` s, naming the node and topic it waits
-    for and the chain upstream of it.
-
-``mode: realtime``
-    A timer on the steady clock fires every h / real_time_factor s (slot m at m h /
-    real_time_factor after the start); each tick brings the plant to sample m, applying
-    the latest force received (zero-order hold; zero before the first) for each step of
-    h: one step normally, and after a tick that rcl had to skip the missed steps too (at
-    most :data:`MAX_CATCH_UP`), each published, so simulated time keeps pace with the wall
-    clock.  At the end the plant reports the achieved rate, late steps (run more than
-    half a period after their slot), missed slots, the jitter (:func:`tick_statistics`),
-    the force age in samples (0: the force of the previous sample had arrived in time)
-    and the loop's round-trip latency.
-
-At the end it publishes /clock = t_N, waits until its messages are acknowledged, prints
-one line ``<name>: summary {json}`` on stdout (steps, final position and velocity,
-wall time, rates; the launcher reads it) and exits with code 0.  While running it
-prints ``<name>: step k of N, t = ... s, ...`` once per second (the launcher's progress).
+The start after the readiness handshake, ``mode: lockstep`` (step k -> k+1 when the force
+stamped t_k arrives; a force with any other stamp -- a lost, duplicated or reordered
+sample -- stops the plant with an error) and ``mode: realtime``, the watchdog, the
+progress lines and the summary line (final position and velocity) are the plants'
+stepping machinery, :class:`esdi_ros.nodes.stepping.SteppingPlant`; see there.
 """
 from __future__ import annotations
 
-import json
 import sys
 import time
 
 import numpy as np
 from geometry_msgs.msg import PointStamped, Vector3Stamped
 from nav_msgs.msg import Path
-from rclpy.duration import Duration
-from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rosgraph_msgs.msg import Clock
 
-from ..core.errors import ParameterError
 from ..core.scenario import plant_step_of
-from . import common, visual
-
-#: wall-clock seconds between progress lines
-PROGRESS_PERIOD = 1.0
-#: how long (s, in total) the plant waits at the end until every reliable subscriber has
-#: acknowledged its messages (a slow listener, e.g. a recorder, may still need
-#: retransmissions).  Fast DDS acknowledges after the writer's next heartbeat: with its
-#: default period of 3 s that takes ~2.5 s (measured); esdi run sets 50 ms (launch.py,
-#: FASTDDS_PROFILE): ~0.06 s.
-ACK_TIMEOUT = 5.0
-RCLError = _rclpy.RCLError
-#: realtime: publish times kept for the round-trip latency (samples)
-SENT_RING = 4096
-#: realtime: steps one tick may take to catch up with the slots rcl skipped
-MAX_CATCH_UP = 10
+from . import runtime, visual
+from .callbacks import guarded
+from .messages import clock, data_qos, read_stamped, sample_index, stamped, step_stamp_ns
+from .stepping import SENT_RING, SteppingPlant
 
 
-class Plant(common.EsdiNode):
+class Plant(SteppingPlant):
     """force -> (/clock, position, velocity): one ``PlantStep`` call per step."""
 
     KEY = 'plant'
-    REPORT = False          # the plant waits for the others; nobody waits for it
-    SIM_TIME = False        # it publishes /clock
 
-    def build(self, p, endpoints: bool = True):
-        """The stepping machinery from the plant's values ``p``; ``endpoints=False`` leaves
-        the state, the publishers (``clock_pub``, ``data_pubs``) and the input subscription
-        (``input_sub``) to a subclass (the siso_plant), which also overrides
-        :meth:`publish_sample`, :meth:`apply`, :meth:`input_name` and :meth:`final_report`
-        and hands realtime inputs to :meth:`take_input`."""
-        if self.get_parameter('use_sim_time').value:
-            raise ParameterError('use_sim_time = True: expected false: the plant publishes /clock and '
-                                 'runs on wall-clock time')
-        self.h = 1.0 / p['sample_rate']
-        self.n = int(round(p['duration'] / self.h))            # Scenario.steps
-        if self.n < 1:
-            raise ParameterError(f"duration = {p['duration']!r}: expected at least one sample period "
-                                 f'h = {self.h:g} s')
-        self.mode = p['mode']
-        self.period = self.h / p['real_time_factor']
-        self.start_timeout, self.step_timeout = p['start_timeout'], p['step_timeout']
-        self.k = 0
-        self.state = 'waiting'
-        self.monitor = common.ReadinessMonitor(self, p['wait_for'])
-        self.monitor.on_change = self.check_ready
-        self.created = time.monotonic()
-        self.watchdog = self.create_timer(0.1, self.on_watchdog, clock=common.steady_clock())
-        self.tick_timer = None
-        # realtime bookkeeping
-        self.force = np.zeros(2)                           # the input applied (zero-order hold)
-        self.force_k = -1                                  # the sample it belongs to
-        self.sent_wall = np.zeros(SENT_RING)               # wall time sample k was sent, at k % SENT_RING
-        self.lags, self.ages, self.latencies = [], [], []
-        self.forces_received = self.forces_out_of_order = 0
-        if endpoints:
-            self.step = plant_step_of(p, self.h)
-            self.q = np.array(p['initial_position'], dtype=float)
-            self.v = np.array(p['initial_velocity'], dtype=float)
-            qos = common.data_qos()
-            self.clock_pub = self.create_publisher(Clock, '/clock', qos)
-            self.pos_pub = self.create_publisher(PointStamped, 'position', qos)
-            self.vel_pub = self.create_publisher(Vector3Stamped, 'velocity', qos)
-            self.input_sub = self.create_subscription(Vector3Stamped, 'force', self.on_force, qos, raw=True)
-            self.data_pubs = (self.clock_pub, self.pos_pub, self.vel_pub)
-            self.path = visual.PathBuffer(p['path_period'], p['path_publish_period'], p['path_length'])
-            if self.path.enabled:
-                self.path_pub = self.create_publisher(Path, 'path', qos)
-                self.data_pubs += (self.path_pub,)
+    def build(self, p):
+        super().build(p)
+        self.step = plant_step_of(p, self.h)
+        self.q = np.array(p['initial_position'], dtype=float)
+        self.v = np.array(p['initial_velocity'], dtype=float)
+        qos = data_qos()
+        self.clock_pub = self.create_publisher(Clock, '/clock', qos)
+        self.pos_pub = self.create_publisher(PointStamped, 'position', qos)
+        self.vel_pub = self.create_publisher(Vector3Stamped, 'velocity', qos)
+        self.input_sub = self.create_subscription(Vector3Stamped, 'force', self.on_force, qos, raw=True)
+        self.data_pubs = (self.clock_pub, self.pos_pub, self.vel_pub)
+        self.path = visual.PathBuffer(p['path_period'], p['path_publish_period'], p['path_length'])
+        if self.path.enabled:
+            self.path_pub = self.create_publisher(Path, 'path', qos)
+            self.data_pubs += (self.path_pub,)
 
-    # -- start ---------------------------------------------------------------------------
-    def check_ready(self):
-        if self.state == 'waiting' and not self.monitor.problems():
-            self.start()
-
-    def start(self):
-        self.state = 'running'
-        waited = time.monotonic() - self.created
-        self.get_logger().info(f'graph matched after {waited:.2f} s ({", ".join(self.monitor.wanted.values())}); '
-                               f'running {self.n} steps of h = {self.h:g} s ({self.mode})')
-        self.t0 = self.last_print = self.last_force_wall = time.monotonic()
-        self.publish_sample()
-        if self.mode == 'realtime':
-            self.t_timer = time.monotonic()
-            self.slot = 0
-            self.tick_timer = self.create_timer(self.period, self.on_tick, clock=common.steady_clock())
-
-    # -- one sample ----------------------------------------------------------------------------
     def publish_sample(self):
-        ns = common.step_stamp_ns(self.k, self.h)
+        ns = step_stamp_ns(self.k, self.h)
         q, v = self.q, self.v
         self.expected_ns = ns
         self.sent_at = time.monotonic()
@@ -154,29 +67,21 @@ class Plant(common.EsdiNode):
         # position first: it starts the step's chain (sensor, controller); /clock and velocity
         # go out while the sensor works (~10 % faster lockstep, bench/graph.py), so a node's
         # sim-time clock may still read t_(k-1) while it handles sample k
-        self.pos_pub.publish(common.stamped(ns, float(q[0]), float(q[1])))
-        self.clock_pub.publish(common.clock(ns))
-        self.vel_pub.publish(common.stamped(ns, float(v[0]), float(v[1])))
+        self.pos_pub.publish(stamped(ns, float(q[0]), float(q[1])))
+        self.clock_pub.publish(clock(ns))
+        self.vel_pub.publish(stamped(ns, float(v[0]), float(v[1])))
         if self.path.enabled:
             msg = self.path.add(ns, q[0], q[1])
             if msg is not None:
                 self.path_pub.publish(msg)
 
     def apply(self, f):
-        """One step of the state under the held input f (subclasses: their own state)."""
+        """One step of (q, v) under the held force f."""
         self.q, self.v = self.step(self.q, self.v, f)
 
-    def advance(self, f):
-        self.apply(f)
-        self.k += 1
-        if self.k == self.n:
-            self.complete()
-        else:
-            self.publish_sample()
-
-    @common.guarded
+    @guarded
     def on_force(self, data: bytes):
-        ns, f1, f2, _ = common.read_stamped(data)
+        ns, f1, f2, _ = read_stamped(data)
         if self.state != 'running':
             if self.state == 'waiting':
                 self.fail(f'a force stamped t = {ns * 1e-9:.9g} s arrived before step 0: is another publisher '
@@ -190,152 +95,19 @@ class Plant(common.EsdiNode):
                 return
             self.advance(f)
             return
-        self.take_input(common.sample_index(ns, self.h), f)
-
-    def take_input(self, j: int, u):
-        """realtime: keep ``u``, the input of sample ``j``, if it is newer than the one held."""
-        now = time.monotonic()
-        self.forces_received += 1
-        if j <= self.force_k or not 0 <= j < self.n:
-            self.forces_out_of_order += 1
-            return
-        self.force, self.force_k, self.last_force_wall = u, j, now
-        self.latencies.append(now - self.sent_wall[j % SENT_RING])
-
-    @common.guarded
-    def on_tick(self):
-        if self.state != 'running':
-            return
-        now = time.monotonic()
-        # the slot rcl fired this tick for: one period before its next call
-        due = now + self.tick_timer.time_until_next_call() * 1e-9 - self.period
-        slot = int(round((due - self.t_timer) / self.period))
-        self.slot = slot
-        for _ in range(min(max(slot - self.k, 1), MAX_CATCH_UP)):      # catch up skipped slots
-            self.lags.append(now - (self.t_timer + (self.k + 1) * self.period))
-            self.ages.append(self.k - self.force_k)         # 0: the force of sample k is here
-            self.advance(self.force)
-            if self.state != 'running':
-                break
-
-    # -- watchdog, progress, end -------------------------------------------------------------
-    @common.guarded
-    def on_watchdog(self):
-        now = time.monotonic()
-        if self.state == 'waiting':
-            problems = self.monitor.problems()
-            if not problems:
-                self.start()
-            elif now - self.created > self.start_timeout:
-                more = f' (and {len(problems) - 3} more)' if len(problems) > 3 else ''
-                self.fail(f'the graph is not up and matched after start_timeout = {self.start_timeout:g} s: '
-                          + '; '.join(problems[:3]) + more)
-            return
-        if self.state != 'running':
-            return
-        last = self.sent_at if self.mode == 'lockstep' else self.last_force_wall
-        if now - last > self.step_timeout:
-            self.fail(self.stall_message())
-            return
-        if now - self.last_print >= PROGRESS_PERIOD:
-            self.last_print = now
-            wall = now - self.t0
-            print(f'{self.get_name()}: step {self.k} of {self.n}, t = {self.k * self.h:.6g} s, '
-                  f'{self.k / wall:.0f} steps/s, {self.k * self.h / wall:.3g} x real time', flush=True)
-
-    def _short(self, name: str) -> str:
-        ns = self.get_namespace().rstrip('/') + '/'
-        return name[len(ns):] if name.startswith(ns) else name
+        self.take_input(sample_index(ns, self.h), f)
 
     def input_name(self) -> str:
-        """What the plant waits for each step (for messages)."""
         return 'force'
 
     def final_report(self) -> tuple:
-        """(summary fields of the final state, the same as text)."""
         q, v = self.q, self.v
         return ({'final_position': [float(x) for x in q], 'final_velocity': [float(x) for x in v]},
                 f'q = ({q[0]:.6g}, {q[1]:.6g}) m')
 
-    def stall_message(self) -> str:
-        topic = self.input_sub.topic_name
-        chain = self.monitor.upstream(topic)
-        who = (f"node '{self._short(chain[0][0])}' on topic '{self._short(topic)}'" if chain
-               else f"a publisher on topic '{self._short(topic)}'")
-        up = ''.join(f", which waits for node '{self._short(n)}' on '{self._short(t)}'" for n, t in chain[1:])
-        if self.mode == 'lockstep':
-            what = (f'no {self.input_name()} for step {self.k} (t = {self.k * self.h:.6g} s) within '
-                    f'{self.step_timeout:g} s')
-        else:
-            what = (f'no new {self.input_name()} for {self.step_timeout:g} s (at step {self.k}, '
-                    f't = {self.k * self.h:.6g} s)')
-        return f'{what}; waiting for {who}{up}'
-
-    def complete(self):
-        self.state = 'done'
-        wall = time.monotonic() - self.t0
-        if self.tick_timer is not None:
-            self.tick_timer.cancel()
-        self.clock_pub.publish(common.clock(common.step_stamp_ns(self.n, self.h)))
-        final, final_text = self.final_report()
-        s = self.summary(wall, final)
-        print(f'{self.get_name()}: summary {json.dumps(s)}', flush=True)
-        text = (f"done: {self.n} steps, t = {s['t_end']:g} s in {wall:.2f} s wall ({s['steps_per_s']:.0f} steps/s, "
-                f"{s['real_time_factor']:.3g} x real time); {final_text}")
-        if self.mode == 'realtime':
-            text += (f"; realtime: {s['achieved_rate_hz']:.1f} of {s['target_rate_hz']:g} Hz, "
-                     f"{s['late_steps']} late steps, {s['missed_slots']} missed slots "
-                     f"({100 * s['late_fraction']:.2f} %), jitter {s['tick_jitter_ms']:.3f} ms, stale forces {s['stale_steps']}, force age max "
-                     f"{s['force_age_max_samples']} samples, round trip {s['round_trip_ms_mean']:.2f} ms mean")
-        self.get_logger().info(text)
-        deadline = time.monotonic() + ACK_TIMEOUT
-        try:
-            for pub in self.data_pubs:
-                pub.wait_for_all_acked(Duration(seconds=max(deadline - time.monotonic(), 0.0)))
-        except RCLError:                # stopped (SIGINT) meanwhile: the context is gone
-            pass
-        self.finish(0)
-
-    def summary(self, wall: float, final: dict) -> dict:
-        s = {'node': self.get_name(), 'mode': self.mode, 'steps': self.n, 'h': self.h, 't_end': self.n * self.h,
-             **final, 'wall_s': wall, 'steps_per_s': self.n / wall, 'real_time_factor': self.n * self.h / wall}
-        if self.mode == 'realtime':
-            s.update(tick_statistics(self.lags, self.period, self.slot))
-            ages = np.array(self.ages)
-            lat = np.array(self.latencies) if self.latencies else np.zeros(1)
-            s.update({'target_rate_hz': 1.0 / self.period, 'achieved_rate_hz': self.n / wall,
-                      'stale_steps': int(np.sum(ages >= 1)),
-                      'force_age_max_samples': int(ages.max()) if ages.size else 0,
-                      'force_age_mean_samples': float(ages.mean()) if ages.size else 0.0,
-                      'round_trip_ms_mean': float(lat.mean() * 1e3), 'round_trip_ms_max': float(lat.max() * 1e3),
-                      'forces_received': self.forces_received, 'forces_out_of_order': self.forces_out_of_order})
-        return s
-
-
-def tick_statistics(lags, period: float, slots: int) -> dict:
-    """Timer statistics of the realtime steps: ``lags`` (s after its slot: step i is due
-    i periods after the timer started), one per step, and the number of ``slots`` that
-    had passed at the last tick.
-
-    ``late_steps``: steps run more than half a period after their slot (a late tick, or
-    a catch-up step after a skipped slot); ``missed_slots``: slots that never got their
-    step (more than MAX_CATCH_UP behind: simulated time fell behind the wall clock by
-    that many steps); ``late_fraction`` = (late + missed) / slots; ``tick_jitter_ms``:
-    standard deviation of the lags, ``tick_lag_ms_max`` the largest; ``behind_ms``: the
-    lag of the last step."""
-    lags = np.asarray(lags, dtype=float)
-    if lags.size == 0:
-        return {'late_steps': 0, 'missed_slots': 0, 'late_fraction': 0.0, 'tick_jitter_ms': 0.0,
-                'tick_lag_ms_max': 0.0, 'behind_ms': 0.0}
-    late = int(np.sum(lags > period / 2))
-    missed = max(int(slots) - lags.size, 0)
-    return {'late_steps': late, 'missed_slots': missed, 'late_fraction': (late + missed) / max(slots, lags.size),
-            'tick_jitter_ms': float(np.std(lags) * 1e3), 'tick_lag_ms_max': float(np.max(lags) * 1e3),
-            'behind_ms': float(lags[-1] * 1e3)}
-
 
 def main(args=None) -> int:
-    return common.main(Plant, args)
+    return runtime.main(Plant, args)
 
 
 if __name__ == '__main__':

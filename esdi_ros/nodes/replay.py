@@ -31,7 +31,9 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 
 from ..core import bag, cdr
 from ..core.errors import EsdiError, ParameterError
-from .recorder import message_class, parameters, stoppable
+from .messages import message_class
+from .parameters import declare_bag_parameters
+from .runtime import stoppable
 
 NODE = 'replay'
 #: sleep until this close to a message's time, then wait actively (time.sleep overshoots
@@ -68,7 +70,7 @@ class Replay(Node):
 
     def __init__(self, argv=None, **kw):
         super().__init__(NODE, **kw)
-        p = parameters(self, NODE, argv, 'the bag to play')
+        p = declare_bag_parameters(self, NODE, argv, 'the bag to play')
         self.p = p
         self.reader = bag.BagReader(p['bag'])
         for note in self.reader.notes:

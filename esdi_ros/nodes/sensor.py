@@ -18,10 +18,12 @@ from std_msgs.msg import Float64
 from ..core.errors import ParameterError
 from ..core.scenario import field_of
 from ..core.sensor import SensorNoise
-from . import common
+from . import runtime
+from .callbacks import guarded
+from .messages import data_qos, float64, read_stamped
 
 
-class Sensor(common.EsdiNode):
+class Sensor(runtime.EsdiNode):
     """position -> signal: one ``field.psi`` call (and one noise draw) per message."""
 
     KEY = 'sensor'
@@ -33,19 +35,19 @@ class Sensor(common.EsdiNode):
                                  "expected 'paper_eq36' or 'gaussians'")
         self.noise = SensorNoise.from_params(p)
         self.samples = 0
-        self.pub = self.create_publisher(Float64, 'signal', common.data_qos())
-        self.sub = self.create_subscription(PointStamped, 'position', self.on_position, common.data_qos(), raw=True)
+        self.pub = self.create_publisher(Float64, 'signal', data_qos())
+        self.sub = self.create_subscription(PointStamped, 'position', self.on_position, data_qos(), raw=True)
 
-    @common.guarded
+    @guarded
     def on_position(self, data: bytes):
-        _, x1, x2, _ = common.read_stamped(data)
+        _, x1, x2, _ = read_stamped(data)
         y = float(self.field.psi(np.array((x1, x2)))) + self.noise.sample()
-        self.pub.publish(common.float64(y))
+        self.pub.publish(float64(y))
         self.samples += 1
 
 
 def main(args=None) -> int:
-    return common.main(Sensor, args)
+    return runtime.main(Sensor, args)
 
 
 if __name__ == '__main__':

@@ -12,12 +12,13 @@ as in :func:`esdi_ros.core.simulate.run_es_digital`.
 
 Everything else -- the start after the readiness handshake, lockstep and realtime, the
 watchdog, the progress lines and the summary line that ``esdi run`` reads -- is the
-``plant`` node's (:class:`esdi_ros.nodes.plant.Plant`); see there.  theta carries no
-stamp: the k-th theta belongs to sample k (reliable, ordered, one per sample).  In
-lockstep a theta that arrives while no step waits for one (a duplicated sample, another
+plants' stepping machinery (:class:`esdi_ros.nodes.stepping.SteppingPlant`, shared with
+the ``plant`` node); see there.  theta carries no stamp: the k-th theta belongs to
+sample k (reliable, ordered, one per sample).  In lockstep a theta that arrives while no step waits for one (a duplicated sample, another
 publisher) stops the plant with an error.  ``state`` and ``signal`` keep
-:data:`RECORD_DEPTH` samples for a lagging recorder.  The summary has ``final_state`` (x_N),
-``final_output`` (y at x_N) and ``final_theta`` (the last theta applied).
+:data:`esdi_ros.nodes.messages.RECORD_DEPTH` samples for a lagging recorder.  The summary
+has ``final_state`` (x_N), ``final_output`` (y at x_N) and ``final_theta`` (the last theta
+applied).
 """
 from __future__ import annotations
 
@@ -32,49 +33,37 @@ from std_msgs.msg import Float64
 from ..core.digital import SisoStep, siso_output_argument
 from ..core.errors import ParameterError
 from ..core.scenario import field_of
-from . import common
-from .plant import SENT_RING, Plant
-
-#: keep-last depth of the classical graph's publishers: the recorder's default queue depth.
-#: In lockstep the loop has one sample in flight, but a recorder may lag further behind,
-#: and a reliable keep-last writer drops what a reader has not acknowledged once its
-#: history is full (measured: 1 to 3 % of theta_hat lost in mid-run with depth 100 at
-#: 400-800 steps/s and a recorder of 8 topics; none in mid-run with 1000).
-RECORD_DEPTH = 1000
+from . import runtime
+from .callbacks import guarded
+from .messages import clock, data_qos, float64, read_float64, record_qos, stamped, step_stamp_ns
+from .stepping import SENT_RING, SteppingPlant
 
 
-def publisher_qos():
-    """common.data_qos() with the history depth :data:`RECORD_DEPTH`."""
-    qos = common.data_qos()
-    qos.depth = RECORD_DEPTH
-    return qos
-
-
-class SisoPlant(Plant):
+class SisoPlant(SteppingPlant):
     """theta -> (/clock, state, signal): one ``SisoStep`` call per step.
 
-    :class:`Plant`'s stepping machinery (``build(p, endpoints=False)``) with the state x,
-    its endpoints, the sample, the step, the input and the final report replaced."""
+    :class:`~esdi_ros.nodes.stepping.SteppingPlant` with the state x, its endpoints, the
+    sample, the step, the input and the final report."""
 
     KEY = 'siso_plant'
 
-    def build(self, p, endpoints: bool = True):
+    def build(self, p):
         self.field = field_of(p)
         if self.field.dim != 1:
             raise ParameterError(f"field.type = {p['field.type']!r}: the siso_plant's output map psi is "
                                  "1-D; expected 'polynomial'")
-        super().build(p, endpoints=False)
+        super().build(p)
         self.step = SisoStep(self.h)
         self.x = np.array(p['initial_state'], dtype=float)
         self.force = 0.0                      # realtime: the theta applied (zero-order hold)
         self.theta = float('nan')             # the last theta applied
         self.thetas = 0                       # thetas received (the k-th belongs to sample k)
         self.awaiting = False
-        out = publisher_qos()
-        self.clock_pub = self.create_publisher(Clock, '/clock', common.data_qos())
+        out = record_qos()
+        self.clock_pub = self.create_publisher(Clock, '/clock', data_qos())
         self.state_pub = self.create_publisher(PointStamped, 'state', out)
         self.signal_pub = self.create_publisher(Float64, 'signal', out)
-        self.input_sub = self.create_subscription(Float64, 'theta', self.on_theta, common.data_qos(), raw=True)
+        self.input_sub = self.create_subscription(Float64, 'theta', self.on_theta, data_qos(), raw=True)
         self.data_pubs = (self.clock_pub, self.state_pub, self.signal_pub)
 
     def output(self, x) -> float:
@@ -82,23 +71,23 @@ class SisoPlant(Plant):
         return float(self.field.psi(np.array([siso_output_argument(x)])))
 
     def publish_sample(self):
-        ns = common.step_stamp_ns(self.k, self.h)
+        ns = step_stamp_ns(self.k, self.h)
         self.expected_ns = ns
         self.sent_at = time.monotonic()
         self.sent_wall[self.k % SENT_RING] = self.sent_at
         self.awaiting = True
         x = self.x
-        self.state_pub.publish(common.stamped(ns, float(x[0]), float(x[1])))
-        self.clock_pub.publish(common.clock(ns))
-        self.signal_pub.publish(common.float64(self.output(x)))
+        self.state_pub.publish(stamped(ns, float(x[0]), float(x[1])))
+        self.clock_pub.publish(clock(ns))
+        self.signal_pub.publish(float64(self.output(x)))
 
     def apply(self, theta):
         self.x = self.step(self.x, theta)
         self.theta = float(theta)
 
-    @common.guarded
+    @guarded
     def on_theta(self, data: bytes):
-        theta = common.read_float64(data)
+        theta = read_float64(data)
         j = self.thetas
         self.thetas += 1
         if self.state != 'running':
@@ -126,7 +115,7 @@ class SisoPlant(Plant):
 
 
 def main(args=None) -> int:
-    return common.main(SisoPlant, args)
+    return runtime.main(SisoPlant, args)
 
 
 if __name__ == '__main__':

@@ -15,10 +15,10 @@ from nav_msgs.msg import Path
 from std_msgs.msg import ColorRGBA, Header
 from visualization_msgs.msg import Marker
 
-from . import common
+from .messages import FRAME_ID, stamp_msg
 
 #: the topics of this module: the plant's ``path`` and the controller's ``dither``
-#: (not one message per sample, so no part of :data:`esdi_ros.core.bag.TOPICS`;
+#: (not one message per sample, so no part of :data:`esdi_ros.core.recording.TOPICS`;
 #: ``esdi run --field-map --bag`` records them)
 TOPICS = ('path', 'dither')
 
@@ -66,7 +66,7 @@ class PathBuffer:
         """Keep q_k = (x, y) at t_ns if a pose is due; return the Path to publish, or None."""
         if not self.pose_due.due(t_ns):
             return None
-        header = Header(stamp=common.stamp_msg(t_ns), frame_id=common.FRAME_ID)
+        header = Header(stamp=stamp_msg(t_ns), frame_id=FRAME_ID)
         self.poses.append(PoseStamped(header=header, pose=Pose(position=Point(x=float(x), y=float(y), z=0.0),
                                                                orientation=Quaternion(w=1.0))))
         if not self.publish_due.due(t_ns):
@@ -78,7 +78,7 @@ def dither_marker(t_ns: int, points) -> Marker:
     """The closed curve ``points`` ((n, 2), m) as a LINE_STRIP Marker (namespace ``dither``,
     id 0, frame ``world``, stamp t_ns)."""
     return Marker(
-        header=Header(stamp=common.stamp_msg(t_ns), frame_id=common.FRAME_ID), ns='dither', id=0,
+        header=Header(stamp=stamp_msg(t_ns), frame_id=FRAME_ID), ns='dither', id=0,
         type=Marker.LINE_STRIP, action=Marker.ADD, pose=Pose(orientation=Quaternion(w=1.0)),
         scale=Vector3(x=0.04, y=0.0, z=0.0), color=ColorRGBA(r=1.0, g=0.5, b=0.05, a=1.0), frame_locked=False,
         points=[Point(x=float(a), y=float(b), z=0.0) for a, b in np.asarray(points)])

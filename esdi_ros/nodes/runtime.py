@@ -1,0 +1,281 @@
+"""How an esdi_ros node runs: the base class :class:`EsdiNode`, the executor, spinning,
+the clean stop, :func:`main` (one node per process) and :func:`run_nodes` (several nodes in
+one process on one executor: the ``container``, ``esdi run --compose``).
+
+:func:`main` runs an :class:`EsdiNode` subclass until it finishes, fails, or gets SIGINT /
+SIGTERM; rclpy's own signal handlers are off (:func:`init_stoppable`), so a stopped node
+first waits until every reliable subscriber has acknowledged what it published
+(:func:`wait_acked`, at most :data:`STOP_ACK_TIMEOUT` s), then exits.  Exit codes: 0 done
+or stopped, 1 failed at run time, 2 bad parameters or command line (one line
+``<node>: error: ...`` on stderr).  The recorder and the replay, which are no
+:class:`EsdiNode`, use :func:`stoppable` and :func:`make_executor` in their own ``main``.
+"""
+from __future__ import annotations
+
+import contextlib
+import os
+import signal
+import sys
+import threading
+import time
+import traceback
+
+import rclpy
+from rclpy.duration import Duration
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
+from rclpy.node import Node
+from rclpy.signals import SignalHandlerOptions
+
+from ..core.errors import EsdiError
+from . import status
+from .parameters import declare_parameters, params_files, refuse_invalid_changes
+from .readiness import INFRASTRUCTURE, READY_TOPIC, ReadyReporter
+
+__all__ = ['EsdiNode', 'main', 'make_executor', 'spin', 'init_stoppable', 'stoppable', 'wait_acked',
+           'STOP_ACK_TIMEOUT']
+
+#: how long (s) a node that gets SIGINT / SIGTERM waits for every reliable subscriber to
+#: acknowledge what its publishers sent, before it exits (esdi run's launcher stops the
+#: graph's nodes first and the recorder only after they have exited, so the recorder
+#: gets every sample; Fast DDS acknowledges within ~0.06 s with esdi run's 50 ms
+#: heartbeats).  The launcher escalates to SIGTERM after 5 s.
+STOP_ACK_TIMEOUT = 2.0
+
+
+class EsdiNode(Node):
+    """Base class of the esdi_ros nodes, created with the default name ``KEY``
+    (remappable with ``--ros-args -r __node:=NAME``).
+
+    ``KEY`` names the node's entry in NODE_SPECS; :meth:`setup` declares and validates the
+    parameters, calls :meth:`build` (the subclass creates its core objects and endpoints)
+    and starts the :class:`~esdi_ros.nodes.readiness.ReadyReporter`.  A node ends itself
+    with :meth:`finish` or :meth:`fail` (``exit_code`` / ``error``), which :func:`main`
+    turns into the exit code and one line on stderr."""
+
+    KEY = ''
+    REPORT = True           # run a ReadyReporter
+    SIM_TIME = True         # may run on /clock (False: the plant)
+
+    def __init__(self):
+        super().__init__(self.KEY)
+        self.exit_code = None
+        self.error = None
+
+    def setup(self, argv):
+        self.values = declare_parameters(self, self.KEY, argv)
+        self.build(self.values)
+        refuse_invalid_changes(self, self.KEY, self.values, sim_time=self.SIM_TIME)
+        self.reporter = ReadyReporter(self) if self.REPORT else None
+
+    def build(self, values: dict):
+        raise NotImplementedError
+
+    def finish(self, code: int = 0):
+        if self.exit_code is None:
+            self.exit_code = code
+
+    def fail(self, message: str, code: int = 1):
+        if self.exit_code is None:
+            self.error = message
+            self.exit_code = code
+
+
+def make_executor(context=None):
+    """rclpy's EventsExecutor (about 3x the lockstep rate of the SingleThreadedExecutor on
+    the 4-process ring here, bench/graph.py) unless ESDI_EXECUTOR=single.  Only its
+    ``spin_once`` is used: its ``spin()`` does not run timers in this rclpy (7.1)."""
+    if os.environ.get('ESDI_EXECUTOR', 'events') == 'single':
+        return SingleThreadedExecutor(context=context)
+    from rclpy.experimental import EventsExecutor
+    return EventsExecutor(context=context)
+
+
+def spin(node, done=lambda: False, executor=None):
+    """Spin ``node`` (on :func:`make_executor`'s executor unless given) until ``done()``
+    or until SIGINT / SIGTERM shut the context down."""
+    if executor is None:
+        executor = make_executor()
+        executor.add_node(node)
+    try:
+        while rclpy.ok() and not done():
+            executor.spin_once(timeout_sec=0.25)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+
+
+def init_stoppable(argv) -> threading.Event:
+    """rclpy.init without rclpy's signal handlers (which would shut the context down at
+    once, dropping what the publishers have not delivered yet): SIGINT and SIGTERM set
+    the returned Event instead; the caller stops spinning, waits for the acknowledgements
+    (:func:`wait_acked`) and shuts rclpy down."""
+    rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
+    stop = threading.Event()
+
+    def handler(signum, frame):
+        stop.set()
+    signal.signal(signal.SIGINT, handler)
+    signal.signal(signal.SIGTERM, handler)
+    return stop
+
+
+@contextlib.contextmanager
+def stoppable(argv):
+    """:func:`init_stoppable` as a context manager (the recorder, the replay): SIGINT and
+    SIGTERM set the yielded Event, so the queued messages can still be recorded or the
+    publishers acknowledged; rclpy is shut down at the end."""
+    stop = init_stoppable(argv)
+    try:
+        yield stop
+    finally:
+        rclpy.try_shutdown()
+
+
+def wait_acked(node, timeout: float = STOP_ACK_TIMEOUT) -> list:
+    """Wait (at most ``timeout`` s in all) until every reliable subscriber has acknowledged
+    the messages of ``node``'s data publishers (not /rosout, /parameter_events and the
+    readiness reports); returns the topics still unacknowledged."""
+    deadline = time.monotonic() + timeout
+    left = []
+    for pub in list(node.publishers):
+        topic = pub.topic_name
+        if topic in INFRASTRUCTURE or topic.rsplit('/', 1)[-1] == READY_TOPIC:
+            continue
+        try:
+            if not pub.wait_for_all_acked(Duration(seconds=max(deadline - time.monotonic(), 0.0))):
+                left.append(topic)
+        except _rclpy.RCLError:
+            left.append(topic)
+    return left
+
+
+def main(cls, args=None) -> int:
+    """Run the node class ``cls`` on its own (:func:`run_nodes` with one class): until it
+    finishes, fails, or gets SIGINT/SIGTERM; then wait until its messages are
+    acknowledged (:func:`wait_acked`) and exit.  Exit codes: 0 done or stopped, 1 failed
+    at run time, 2 bad parameters or command line."""
+    return run_nodes([cls], args)
+
+
+# --- running nodes: one, or several in one process --------------------------------------
+
+def create(cls, argv):
+    """A node of class ``cls`` set up from the command line ``argv``: ``cls.create(argv)``
+    where the class has it (the recorder), else ``cls()`` then ``setup(argv)``."""
+    if hasattr(cls, 'create'):
+        return cls.create(argv)
+    node = cls()
+    try:
+        node.setup(argv)
+    except BaseException:
+        node.destroy_node()
+        raise
+    return node
+
+
+def _name(node_or_cls) -> str:
+    try:
+        return node_or_cls.get_name()
+    except (AttributeError, TypeError):
+        return getattr(node_or_cls, 'KEY', '') or getattr(node_or_cls, '__name__', 'node')
+
+
+def _report_end(node):
+    """The node has ended by itself: its error line (stderr and status) and ``finished``."""
+    name = node.get_name()
+    if node.error:
+        print(f'{name}: error: {node.error}', file=sys.stderr, flush=True)
+        status.emit('error', name, message=node.error)
+    status.emit('finished', name, code=node.exit_code)
+
+
+def run_nodes(classes, args=None, label: str | None = None) -> int:
+    """Run one node per class of ``classes`` in this process, on one executor, until every
+    one has ended by itself (:meth:`EsdiNode.finish` / :meth:`EsdiNode.fail`), one has
+    failed, or SIGINT / SIGTERM arrives; then stop them: first every node without
+    ``STOP_LAST`` waits until its messages are acknowledged (:func:`wait_acked`), then
+    the ``STOP_LAST`` nodes (the recorder) take what is still queued (``drain``) and
+    close (``close``).  A node whose callback raises is named (``<node>: error: ...`` on
+    stderr, an ``error`` event on the status channel) and the process exits with 1.
+    Exit codes: 0 done or stopped, 1 a node failed at run time, 2 bad parameters or
+    command line (``label`` names the process in messages about the command line)."""
+    argv = sys.argv if args is None else args
+    label = label or _name(classes[0])
+    for path in params_files(argv):
+        if not os.path.isfile(path):
+            print(f'{label}: error: --params-file {path}: no such file', file=sys.stderr)
+            return 2
+    try:
+        stop = init_stoppable(argv)
+    except Exception as err:                   # rcl's argument / params-file parser
+        print(f'{label}: error: bad command line: {" ".join(str(err).split())}', file=sys.stderr)
+        return 2
+    nodes, code = [], 0
+    try:
+        for cls in classes:
+            try:
+                nodes.append(create(cls, argv))
+            except EsdiError as err:
+                name = _name(cls)
+                print(f'{name}: error: {err}', file=sys.stderr)
+                status.emit('error', name, message=str(err))
+                status.emit('finished', name, code=2)
+                return 2
+        executor = make_executor()
+        for node in nodes:
+            executor.add_node(node)
+        share_time_source(nodes)
+        running = list(nodes)
+        while running and not stop.is_set() and rclpy.ok():
+            try:
+                executor.spin_once(timeout_sec=0.25)
+            except (KeyboardInterrupt, ExternalShutdownException):
+                break
+            except Exception as err:             # a bug in a callback: name its node, keep the trace
+                name = getattr(err, 'esdi_node', None) or (nodes[0].get_name() if len(nodes) == 1 else label)
+                print(f'{name}: error: {type(err).__name__}: {err}', file=sys.stderr)
+                traceback.print_exc()
+                status.emit('error', name, message=f'{type(err).__name__}: {err}')
+                status.emit('finished', name, code=1)
+                code = 1
+                break
+            for node in [n for n in running if n.exit_code is not None]:
+                running.remove(node)
+                _report_end(node)
+                code = max(code, node.exit_code)
+            if code:
+                break
+        for node in nodes:
+            if getattr(node, 'STOP_LAST', False):
+                continue
+            left = wait_acked(node)
+            if left:
+                print(f'{node.get_name()}: warning: not acknowledged by every subscriber within '
+                      f'{STOP_ACK_TIMEOUT:g} s: ' + ', '.join(left), file=sys.stderr)
+        for node in nodes:
+            if getattr(node, 'STOP_LAST', False) and code == 0:
+                node.drain(executor)
+    finally:
+        for node in nodes:
+            close = getattr(node, 'close', None)
+            if close is not None:
+                c = close()
+                if c:
+                    code = max(code, c)
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return code
+
+
+def share_time_source(nodes):
+    """Nodes in one process that run on /clock (``use_sim_time``) share the first one's
+    time source: one /clock subscription per process instead of one per node (each
+    deserializes every /clock message in Python).  Each node keeps its own clock, which
+    the shared source sets."""
+    sim = [n for n in nodes if n.get_parameter('use_sim_time').value]
+    if len(sim) < 2:
+        return
+    source = sim[0]._time_source          # rclpy's TimeSource of the node (no public accessor)
+    for node in sim[1:]:
+        node._time_source.detach_node()
+        source.attach_clock(node.get_clock())

@@ -1,0 +1,99 @@
+"""The benchmarks (bench/*.py) run at a tiny size and print their whole tables: exit code
+0, every row label, finite positive numbers in every row, the session's ROS_DOMAIN_ID
+kept, and no process of theirs left behind.  Behaviour only: no timing is checked."""
+import math
+import os
+import pathlib
+import re
+import subprocess
+import sys
+
+import pytest
+
+ROOT = pathlib.Path(__file__).resolve().parents[1]
+NUMBER = re.compile(r'[-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?')
+
+
+def run_bench(script, *args) -> str:
+    before = leftovers()
+    out = subprocess.run([sys.executable, f'bench/{script}', *map(str, args)], cwd=ROOT, capture_output=True,
+                         text=True, timeout=180)
+    assert out.returncode == 0, f'{script} exited with {out.returncode}:\n{out.stdout}\n{out.stderr[-4000:]}'
+    left = sorted(set(leftovers()) - set(before))
+    assert not left, f'{script} left processes behind: {left}'
+    return out.stdout
+
+
+def leftovers() -> list:
+    """Processes of this session's ROS domain that a bench starts (bench helpers, ROS
+    nodes, busy loops), by command line."""
+    domain = f'ROS_DOMAIN_ID={os.environ["ROS_DOMAIN_ID"]}'.encode()
+    found = []
+    for d in pathlib.Path('/proc').iterdir():
+        if not d.name.isdigit() or int(d.name) == os.getpid():
+            continue
+        try:
+            env = (d / 'environ').read_bytes().split(b'\0')
+            cmd = (d / 'cmdline').read_bytes().replace(b'\0', b' ').decode(errors='replace')
+        except OSError:
+            continue
+        if domain in env and any(k in cmd for k in ('bench/', '--ros-args', 'while True')):
+            found.append(f'{d.name} {cmd}')
+    return sorted(found)
+
+
+def row(stdout: str, label: str, columns: int) -> list:
+    """The numbers of the table row ``label`` (the text after the label); at least
+    ``columns`` of them, all finite."""
+    m = re.search(rf'^\s*{re.escape(label)}\s+(?=[-+=(\d])(.*)$', stdout, re.M)
+    assert m, f'no row {label!r} in:\n{stdout}'
+    assert not re.search(r'\b(nan|inf)\b', m[1], re.I), m[0]
+    values = [float(x) for x in NUMBER.findall(m[1])]
+    assert len(values) >= columns and all(math.isfinite(v) for v in values), m[0]
+    return values
+
+
+def test_offline_bench():
+    out = run_bench('offline.py', '--steps', 200, '--repeat', 1, '--batch', 16, '--batch-duration', 1)
+    assert '200 steps of h = 0.005 s' in out and 'x digital' in out
+    rows = {k: row(out, k, 5) for k in ('digital (fast path)', 'digital (per-node calls)',
+                                         'solve_ivp RK45 rtol 1e-6', 'solve_ivp DOP853 rtol 1e-6')}
+    assert all(v[0] > 0 and v[1] > 0 and v[2] > 0 for v in rows.values())
+    assert rows['digital (fast path)'][2] == 1.0                  # the reference of the ratios
+    batch = row(out, 'batch:', 4)
+    assert batch[:2] == [16, 200] and batch[3] > 0
+    assert row(out, 'goals: digital', 1)[0] > 0
+
+
+@pytest.mark.ros
+def test_recorder_bench():
+    out = run_bench('recorder.py', '--steps', 200, '--repeat', 1, '--size-seconds', 2)
+    assert f'ROS_DOMAIN_ID {os.environ["ROS_DOMAIN_ID"]}' in out
+    assert row(out, 'mcap_only', 2)[0] > 0
+    for label in ('bare_subscriber', 'recorder'):
+        v = row(out, label, 4)
+        assert v[0] > 0 and v[2] == 0, f'{label}: {v}'             # msgs/s, ..., 0 lost
+    assert row(out, 'recorder / mcap only', 1)[0] > 0
+    assert row(out, 'recorder / bare subscriber', 1)[0] > 0
+    assert row(out, 'bag size:', 2)[0] > 0
+
+
+@pytest.mark.ros
+@pytest.mark.slow
+def test_graph_bench():
+    out = run_bench('graph.py', '--steps', 200, '--repeat', 1, '--realtime', 1)
+    assert f'ROS_DOMAIN_ID {os.environ["ROS_DOMAIN_ID"]}' in out
+    assert 'ratio to ring' in out and 'ratio to 1-process' in out
+    lock = {k: row(out, k, 3) for k in ('bare 4-process ring', 'bare 1-process graph', 'graph separate')}
+    assert all(v[0] > 0 and v[1] > 0 and v[2] > 0 for v in lock.values())   # steps/s and both ratios
+    assert lock['bare 4-process ring'][1] == 1.0 and lock['bare 1-process graph'][2] == 1.0
+    assert row(out, 'goal: graph separate / bare 4-process ring =', 1)[0] > 0
+
+    assert 'late_fraction' in out and 'force_age_mean' in out
+    for label in ('bare timer 200 Hz', 'bare timer 200 Hz, 2 busy'):
+        v = row(out, label, 5)                        # target, achieved, ratio, late_fraction, max lag
+        assert v[0] == 200 and v[1] > 0 and v[2] > 0 and 0 <= v[3] <= 1
+    for label, rate in (('graph 200 Hz', 200), ('graph 200 Hz, 2 busy', 200), ('graph 1 kHz', 1000),
+                        ('graph 1 kHz, 2 busy', 1000)):
+        v = row(out, label, 7)                        # ... and force_age mean, max (samples)
+        assert v[0] == rate and v[1] > 0 and v[2] > 0 and 0 <= v[3] <= 1 and v[5] >= 0 and v[6] >= 0
