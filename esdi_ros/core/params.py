@@ -151,6 +151,8 @@ REALTIME_COMMON = [
        low=0.0, low_open=True),
     _s('step_timeout', 5.0, 'lockstep: stop with an error if a step gets no answer for this long', 's',
        low=0.0, low_open=True),
+    _s('rt_priority', 0, 'realtime mode: SCHED_FIFO priority (1-99) of the stepping thread; 0: normal '
+       'scheduling (where the process may not, one warning and normal scheduling)', '', low=0, high=99),
 ]
 
 NODE_SPECS: dict[str, list[Spec]] = {
@@ -163,7 +165,7 @@ NODE_SPECS: dict[str, list[Spec]] = {
         *REALTIME_COMMON,
         _s('wait_for', ['sensor', 'highpass', 'controller'], 'nodes (names relative to the plant\'s '
            'namespace) whose readiness reports on graph_ready the plant waits for before step 0 '
-           '(see esdi_ros.nodes.common.ReadyReporter)', min_length=1),
+           '(see esdi_ros.nodes.readiness.ReadyReporter)', min_length=1),
         # visualisation (issue 5): see esdi_ros/nodes/plant.py
         _s('path_period', 0.2, 'one pose of the path topic every this much simulated time (0: no path)',
            's', low=0.0),

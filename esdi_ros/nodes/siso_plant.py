@@ -55,7 +55,7 @@ class SisoPlant(SteppingPlant):
         super().build(p)
         self.step = SisoStep(self.h)
         self.x = np.array(p['initial_state'], dtype=float)
-        self.force = 0.0                      # realtime: the theta applied (zero-order hold)
+        self.held = (0.0, -1)                 # realtime: the theta applied (zero-order hold), its sample
         self.theta = float('nan')             # the last theta applied
         self.thetas = 0                       # thetas received (the k-th belongs to sample k)
         self.awaiting = False

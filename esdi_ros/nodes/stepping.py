@@ -21,24 +21,34 @@ Start
     and the chain upstream of it.
 
 ``mode: realtime``
-    A timer on the steady clock fires every h / real_time_factor s (slot m at m h /
-    real_time_factor after the start); each tick brings the plant to sample m, applying
-    the latest input received (zero-order hold; zero before the first) for each step of
-    h: one step normally, and after a tick that rcl had to skip the missed steps too (at
-    most :data:`MAX_CATCH_UP`), each published, so simulated time keeps pace with the wall
-    clock.  At the end the plant reports the achieved rate, late steps (run more than
-    half a period after their slot), missed slots, the jitter (:func:`tick_statistics`),
-    the input age in samples (0: the input of the previous sample had arrived in time)
-    and the loop's round-trip latency.
+    A thread of its own (not an rclpy timer) steps the plant at absolute deadlines on the
+    monotonic clock: step k -> k+1 is due at t_start + (k+1) h / real_time_factor; the
+    thread sleeps until then (``clock_nanosleep`` with ``TIMER_ABSTIME``: no drift, no
+    rounding of relative sleeps), then runs every step whose deadline has passed (at most
+    :data:`MAX_CATCH_UP` at once), applying the latest input received (zero-order hold;
+    zero before the first), each published, so simulated time keeps pace with the wall
+    clock.  ``rt_priority`` 1-99 asks for SCHED_FIFO at that priority for this thread
+    (:func:`request_realtime`); where the process may not (no CAP_SYS_NICE, RLIMIT_RTPRIO
+    too low), one warning line and normal scheduling.  At the end the plant reports the
+    achieved rate, late steps (run more than half a period after their deadline), missed
+    slots, the jitter (:func:`tick_statistics`), the input age in samples (0: the input
+    of the previous sample had arrived in time), the loop's round-trip latency and
+    whether the real-time priority was applied.
 
 At the end it publishes /clock = t_N, waits until its messages are acknowledged, prints
-one line ``<name>: summary {json}`` on stdout (steps, final state, wall time, rates; the
-launcher reads it) and exits with code 0.  While running it prints ``<name>: step k of N,
-t = ... s, ...`` once per second (the launcher's progress).
+one line ``<name>: summary {json}`` on stdout (steps, final state, wall time, rates) and
+sends the same summary as a ``summary`` event on the status channel
+(:mod:`esdi_ros.nodes.status`, what the launcher reads), then ends with code 0.  While
+running it prints ``<name>: step k of N, t = ... s, ...`` once per second and sends the
+same as a ``progress`` event.
 """
 from __future__ import annotations
 
+import ctypes
 import json
+import os
+import sys
+import threading
 import time
 
 import numpy as np
@@ -65,8 +75,51 @@ ACK_TIMEOUT = 5.0
 RCLError = _rclpy.RCLError
 #: realtime: publish times kept for the round-trip latency (samples)
 SENT_RING = 4096
-#: realtime: steps one tick may take to catch up with the slots rcl skipped
+#: realtime: steps one wake-up may take to catch up with deadlines that passed meanwhile
 MAX_CATCH_UP = 10
+#: realtime: the longest the stepping thread waits for the GIL (s; Python's default 5 ms;
+#: set to at most a tenth of the period)
+SWITCH_INTERVAL = 0.005
+
+
+# --- the realtime thread's clock and scheduling ------------------------------------------------
+
+class _Timespec(ctypes.Structure):
+    _fields_ = [('tv_sec', ctypes.c_long), ('tv_nsec', ctypes.c_long)]
+
+
+try:
+    _clock_nanosleep = ctypes.CDLL(None, use_errno=True).clock_nanosleep
+except (OSError, AttributeError):             # not Linux / glibc: relative sleeps
+    _clock_nanosleep = None
+_CLOCK_MONOTONIC, _TIMER_ABSTIME, _EINTR = 1, 1, 4
+
+
+def sleep_until(deadline: float):
+    """Sleep until ``deadline`` on the clock of :func:`time.monotonic` (CLOCK_MONOTONIC on
+    Linux): ``clock_nanosleep(CLOCK_MONOTONIC, TIMER_ABSTIME)`` (the GIL is released
+    meanwhile), else ``time.sleep`` of what is left."""
+    if _clock_nanosleep is not None:
+        sec = int(deadline)
+        ts = _Timespec(sec, int((deadline - sec) * 1e9))
+        while _clock_nanosleep(_CLOCK_MONOTONIC, _TIMER_ABSTIME, ctypes.byref(ts), None) == _EINTR:
+            pass
+        return
+    left = deadline - time.monotonic()
+    if left > 0:
+        time.sleep(left)
+
+
+def request_realtime(priority: int):
+    """Ask for SCHED_FIFO at ``priority`` (1-99) for the calling thread; 0: nothing.
+    Returns None when applied (or not asked), else why it was refused."""
+    if not priority:
+        return None
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(int(priority)))
+    except (OSError, AttributeError) as err:
+        return getattr(err, 'strerror', None) or str(err)
+    return None
 
 
 class SteppingPlant(EsdiNode):
@@ -100,10 +153,11 @@ class SteppingPlant(EsdiNode):
         self.monitor.on_change = self.check_ready
         self.created = time.monotonic()
         self.watchdog = self.create_timer(0.1, self.on_watchdog, clock=steady_clock())
-        self.tick_timer = None
+        self.rt_priority = p['rt_priority']
+        self.rt_applied = False
+        self.rt_thread = None
         # realtime bookkeeping
-        self.force = np.zeros(2)                           # the input applied (zero-order hold)
-        self.force_k = -1                                  # the sample it belongs to
+        self.held = (np.zeros(2), -1)                      # the input applied (zero-order hold), its sample
         self.sent_wall = np.zeros(SENT_RING)               # wall time sample k was sent, at k % SENT_RING
         self.lags, self.ages, self.latencies = [], [], []
         self.forces_received = self.forces_out_of_order = 0
@@ -123,7 +177,12 @@ class SteppingPlant(EsdiNode):
         if self.mode == 'realtime':
             self.t_timer = time.monotonic()
             self.slot = 0
-            self.tick_timer = self.create_timer(self.period, self.on_tick, clock=steady_clock())
+            # the thread must get the GIL at its deadline, not after the interpreter's default
+            # switch interval (5 ms) while an executor thread runs callbacks (composed nodes)
+            sys.setswitchinterval(min(SWITCH_INTERVAL, self.period / 10))
+            self.rt_thread = threading.Thread(target=self.realtime_loop, name=f'{self.get_name()} realtime',
+                                              daemon=True)
+            self.rt_thread.start()
 
     # -- one sample ----------------------------------------------------------------------------
     def publish_sample(self):
@@ -143,30 +202,49 @@ class SteppingPlant(EsdiNode):
             self.publish_sample()
 
     def take_input(self, j: int, u):
-        """realtime: keep ``u``, the input of sample ``j``, if it is newer than the one held."""
+        """realtime: keep ``u``, the input of sample ``j``, if it is newer than the one held
+        (one assignment of ``held``: the realtime thread reads it whole)."""
         now = time.monotonic()
         self.forces_received += 1
-        if j <= self.force_k or not 0 <= j < self.n:
+        if j <= self.held[1] or not 0 <= j < self.n:
             self.forces_out_of_order += 1
             return
-        self.force, self.force_k, self.last_force_wall = u, j, now
+        self.held = (u, j)
+        self.last_force_wall = now
         self.latencies.append(now - self.sent_wall[j % SENT_RING])
 
-    @guarded
-    def on_tick(self):
-        if self.state != 'running':
-            return
-        now = time.monotonic()
-        # the slot rcl fired this tick for: one period before its next call
-        due = now + self.tick_timer.time_until_next_call() * 1e-9 - self.period
-        slot = int(round((due - self.t_timer) / self.period))
-        self.slot = slot
-        for _ in range(min(max(slot - self.k, 1), MAX_CATCH_UP)):      # catch up skipped slots
-            self.lags.append(now - (self.t_timer + (self.k + 1) * self.period))
-            self.ages.append(self.k - self.force_k)         # 0: the force of sample k is here
-            self.advance(self.force)
-            if self.state != 'running':
-                break
+    def realtime_loop(self):
+        """The realtime thread (module docstring): sleep to the next deadline, run every
+        step that is due."""
+        why = request_realtime(self.rt_priority)
+        self.rt_applied = bool(self.rt_priority) and why is None
+        if why is not None:
+            self.get_logger().warning(f'rt_priority = {self.rt_priority}: SCHED_FIFO refused ({why}); '
+                                      'running with normal scheduling')
+        try:
+            while self.state == 'running':
+                sleep_until(self.t_timer + (self.k + 1) * self.period)
+                now = time.monotonic()
+                due = int((now - self.t_timer) / self.period)          # steps whose deadline passed
+                self.slot = due
+                for _ in range(min(max(due - self.k, 1), MAX_CATCH_UP)):
+                    if self.state != 'running':
+                        break
+                    self.lags.append(now - (self.t_timer + (self.k + 1) * self.period))
+                    u, j = self.held
+                    self.ages.append(self.k - j)         # 0: the input of sample k is here
+                    self.advance(u)
+        except Exception as err:                         # noqa: BLE001 -- reported, the run ends
+            if self.state == 'running':
+                self.fail(f'realtime loop: {type(err).__name__}: {err}')
+
+    def close(self):
+        """Before the node is destroyed (:func:`~esdi_ros.nodes.runtime.run_nodes`): stop
+        the realtime thread."""
+        if self.state == 'running':
+            self.state = 'stopped'
+        if self.rt_thread is not None:
+            self.rt_thread.join(timeout=2.0)
 
     # -- watchdog, progress, end -------------------------------------------------------------
     @guarded
@@ -224,8 +302,6 @@ class SteppingPlant(EsdiNode):
     def complete(self):
         self.state = 'done'
         wall = time.monotonic() - self.t0
-        if self.tick_timer is not None:
-            self.tick_timer.cancel()
         self.clock_pub.publish(clock(step_stamp_ns(self.n, self.h)))
         final, final_text = self.final_report()
         s = {**self.summary(wall, final), 'final_text': final_text}
@@ -259,7 +335,8 @@ class SteppingPlant(EsdiNode):
                       'force_age_max_samples': int(ages.max()) if ages.size else 0,
                       'force_age_mean_samples': float(ages.mean()) if ages.size else 0.0,
                       'round_trip_ms_mean': float(lat.mean() * 1e3), 'round_trip_ms_max': float(lat.max() * 1e3),
-                      'forces_received': self.forces_received, 'forces_out_of_order': self.forces_out_of_order})
+                      'forces_received': self.forces_received, 'forces_out_of_order': self.forces_out_of_order,
+                      'rt_priority': self.rt_priority, 'rt_priority_applied': self.rt_applied})
         return s
 
 
