@@ -17,13 +17,14 @@ $(STAMP): requirements.txt constraints.txt setup.py setup.cfg
 venv: $(STAMP)
 
 # The main demo: Fig. 4 (a = 1) through the ROS 2 node graph (lockstep, 200 s simulated),
-# recorded to a new bag under out/demo/ with its plot and check; then the offline simulator
-# on the same scenario for comparison.
+# every node of the graph and the recorder composed into one process on one executor (the
+# fastest composition; they still talk over DDS topics), recorded to a new bag under
+# out/demo/ with its plot and check; then the offline simulator on the same scenario.
 DEMO_BAG := $(OUT)/demo/fig4_disk_a1-$(shell date +%Y%m%d-%H%M%S)
 
 demo: $(STAMP)
 	@mkdir -p $(OUT)/demo
-	$(BIN)/esdi run config/fig4_disk_a1.yaml --bag $(DEMO_BAG)
+	$(BIN)/esdi run config/fig4_disk_a1.yaml --compose single --bag $(DEMO_BAG)
 	$(BIN)/esdi check $(DEMO_BAG) --scenario config/fig4_disk_a1.yaml
 	$(BIN)/esdi simulate config/fig4_disk_a1.yaml
 

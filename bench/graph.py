@@ -13,14 +13,18 @@
      the controller has the step's position and signal_hp -- raw subscriptions,
      pre-serialized bytes (the transport's limit inside one process);
    - ``graph separate``: the source-seeking graph (Fig. 4, a = 1) by esdi_ros.launch, one
-     process per node.
+     process per node;
+   - ``graph composed (groups)``: ``--compose plant+sensor,highpass+controller`` (two
+     processes); ``graph composed (single)``: ``--compose single`` (one process).
 
-   Goal of the issue: graph separate / bare 4-process ring >= 0.50.
+   Goals of the issue: graph separate / bare 4-process ring >= 0.70; composed (single) /
+   separate >= 5, Fig. 4 composed <= 10 s; moonshot composed / bare 1-process >= 0.5.
 
 2. realtime, ``--realtime`` seconds per row, quiet and with 2 busy processes (``python -c
    'while True: pass'``, started and stopped by the bench): a bare timer in one process
    at 200 Hz (what this machine lets a timer do), and the graph (plant ``mode:
-   realtime``) at 200 Hz and 1 kHz (``/**.sample_rate=1000.0``): target and achieved
+   realtime``) at 200 Hz and 1 kHz (``/**.sample_rate=1000.0``), separate and composed
+   (``single``, ``plant.rt_priority=50``: SCHED_FIFO for the stepping thread): target and achieved
    rate, their ratio, late_fraction ((late steps + missed slots) / slots; goal < 1 % at
    200 Hz), the largest tick lag, and the force age in samples (mean and max; from the
    plant's summary).
@@ -364,6 +368,8 @@ def lockstep_cases(sc, steps: int) -> list:
         ('bare 4-process ring', lambda: bare_ring(steps)),
         ('bare 1-process graph', lambda: bare_graph(steps)),
         ('graph separate', lambda: graph_rate(lock)),
+        ('graph composed (groups)', lambda: graph_rate(lock, 'plant+sensor,highpass+controller')),
+        ('graph composed (single)', lambda: graph_rate(lock, 'single')),
     ]
 
 
@@ -371,6 +377,7 @@ def realtime_cases(sc, seconds: float) -> list:
     """(label, busy processes, function returning a dict of the realtime columns)."""
     rt = sc.with_values('plant', duration=seconds, mode='realtime', real_time_factor=1.0)
     rt1k = rt.with_overrides(['/**.sample_rate=1000.0'])
+    rt_prio, rt1k_prio = (x.with_values('plant', rt_priority=50) for x in (rt, rt1k))
     return [
         ('bare timer 200 Hz', 0, lambda: bare_timer(seconds, 200.0)),
         (f'bare timer 200 Hz, {BUSY} busy', BUSY, lambda: bare_timer(seconds, 200.0)),
@@ -378,6 +385,10 @@ def realtime_cases(sc, seconds: float) -> list:
         (f'graph 200 Hz, {BUSY} busy', BUSY, lambda: graph_summary(rt)),
         ('graph 1 kHz', 0, lambda: graph_summary(rt1k)),
         (f'graph 1 kHz, {BUSY} busy', BUSY, lambda: graph_summary(rt1k)),
+        ('composed 200 Hz rt 50', 0, lambda: graph_summary(rt_prio, 'single')),
+        (f'composed 200 Hz rt 50, {BUSY} busy', BUSY, lambda: graph_summary(rt_prio, 'single')),
+        ('composed 1 kHz rt 50', 0, lambda: graph_summary(rt1k_prio, 'single')),
+        (f'composed 1 kHz rt 50, {BUSY} busy', BUSY, lambda: graph_summary(rt1k_prio, 'single')),
     ]
 
 
@@ -436,8 +447,12 @@ def main(argv=None) -> int:
         for label, r in med.items():
             print(f'  {label:30s} {r:9.1f} {r / ring:14.2f} {r / one:19.2f}')
         g = med['graph separate'] / ring
-        print(f'  goal: graph separate / bare 4-process ring = {g:.2f} (>= 0.50: {"met" if g >= 0.5 else "NOT met"})',
-              flush=True)
+        print(f'  goal: graph separate / bare 4-process ring = {g:.2f} (>= 0.70: {"met" if g >= 0.7 else "NOT met"})')
+        c = med['graph composed (single)'] / med['graph separate']
+        print(f'  goal: graph composed (single) / graph separate = {c:.2f} (>= 5: {"met" if c >= 5 else "NOT met"}); '
+              f'Fig. 4 (40000 steps) composed would take {40000 / med["graph composed (single)"]:.1f} s (<= 10 s)')
+        m = med['graph composed (single)'] / one
+        print(f'  moonshot: graph composed (single) / bare 1-process graph = {m:.2f} (>= 0.5)', flush=True)
 
         if args.realtime > 0:
             rows = []
@@ -446,7 +461,8 @@ def main(argv=None) -> int:
                     rows.append((label, fn()))
                 print(f'  {label}: late_fraction {rows[-1][1]["late_fraction"]:.4f}', file=sys.stderr, flush=True)
             print(f'realtime: {args.realtime:g} s per row; busy = processes running "while True: pass"; '
-                  'goal: late_fraction < 0.01 at 200 Hz')
+                  'goals: 200 Hz separate late_fraction < 0.01 busy; 1 kHz composed rt 50 busy: late_fraction < 0.01, '
+                  'force_age_mean <= 1.05')
             print(f'  {"case":30s} {"target Hz":>9s} {"achieved Hz":>11s} {"ratio":>6s} {"late_fraction":>13s} '
                   f'{"max lag ms":>10s} {"force_age_mean":>14s} {"force_age_max":>13s}')
             for label, s in rows:

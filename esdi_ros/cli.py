@@ -38,13 +38,22 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def as_flag(err: EsdiError) -> str:
+    """The error's message with the core's argument name (``region = ...``) as the
+    command's flag (``--region ...``)."""
+    text, arg = str(err), getattr(err, 'argument', None)
+    if arg and text.startswith(f'{arg} = '):
+        return f'--{arg.replace("_", "-")} {text[len(arg) + 3:]}'
+    return text
+
+
 def main(argv=None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     try:
         return int(args._run(args) or 0)
     except EsdiError as err:
-        print(f'esdi {args._name}: error: {err}', file=sys.stderr)
+        print(f'esdi {args._name}: error: {as_flag(err)}', file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print(f'esdi {args._name}: interrupted', file=sys.stderr)

@@ -1,5 +1,5 @@
-"""Start a scenario's node graph, each node its own OS process (``esdi run``; there is
-no ``ros2 launch`` here).
+"""Start a scenario's node graph as OS processes (``esdi run``; there is no ``ros2 launch``
+here): one per node, or several nodes composed into one process (``compose``).
 
 Usage::
 
@@ -8,20 +8,28 @@ Usage::
     sc = scenario.load('config/fig4_disk_a1.yaml')
     result = launch.run_graph(sc)                       # blocks; progress on stderr
     result.check()                                      # raises NodeFailure unless ok
-    result.summary['final_position']                    # the plant's summary line
+    result.summary['final_position']                    # the plant's summary
 
-    # one more node, which the plant waits for before step 0:
-    rec = launch.NodeSpec('recorder', params={'bag': 'out/run1'}, ends_itself=False)
-    launch.run_graph(sc, [rec])
+    # one more node, which the plant waits for before step 0; all in one process:
+    rec = launch.NodeSpec('recorder', params={'bag': 'out/run1'}, stop_last=True)
+    launch.run_graph(sc, [rec], compose='single')
 
-Each node runs as ``sys.executable -m esdi_ros.nodes.<name> --ros-args -r __node:=<name>
---params-file <run dir>/params.yaml [--params-file <run dir>/<name>.params.yaml]`` (no
-console scripts or installed data files needed), in its own session, with stdout and
-stderr in ``<run dir>/<name>.log``.  ``params.yaml`` is the validated scenario
+Which nodes a graph has, which is the plant, in which order they start: the graph's
+description (:mod:`esdi_ros.core.graphs`).  Processes (:func:`parse_compose`): a node alone
+runs as ``sys.executable -m esdi_ros.nodes.<name> --ros-args -r __node:=<name>
+--params-file <run dir>/params.yaml [--params-file <run dir>/<name>.params.yaml]``;
+composed nodes as ``sys.executable -m esdi_ros.nodes.container --nodes A B ... --ros-args
+--params-file ...`` (:mod:`esdi_ros.nodes.container`: one executor).  No console scripts
+or installed data files are needed.  Each process runs in its own session, with stdout
+and stderr in ``<run dir>/<process>.log``.  ``params.yaml`` is the validated scenario
 (:meth:`Scenario.write_params_file`: complete values, ``use_sim_time`` for all but the
 plant) with ``plant.wait_for`` = the graph's other nodes plus every extra node with
 ``wait=True``: the plant starts step 0 only when all of them have reported their
-endpoints matched (readiness handshake, :mod:`esdi_ros.nodes.common`).
+endpoints matched (readiness handshake, :mod:`esdi_ros.nodes.readiness`).
+
+Status: the nodes append JSON events to ``<run dir>/status.jsonl``
+(:mod:`esdi_ros.nodes.status`: progress, summary, error, finished); the launcher reads
+only that (:class:`StatusReader`), never the logs.
 
 DDS isolation: ``ROS_DOMAIN_ID`` is ``domain_id`` if given, else the environment's
 ``ROS_DOMAIN_ID`` if set, else a random domain in 1..200 whose Fast DDS discovery ports
@@ -29,18 +37,20 @@ DDS isolation: ``ROS_DOMAIN_ID`` is ``domain_id`` if given, else the environment
 ``discovery_range`` if given, else the environment's, else ``LOCALHOST``.  Fast DDS gets
 the profile :data:`FASTDDS_PROFILE` (<run dir>/fastdds.xml: 50 ms heartbeats).
 
-End: when the plant exits with 0 the run is complete; nodes with ``ends_itself=True``
-get ``finish_timeout`` s to exit on their own, then every node still running gets
-SIGINT, after ``grace`` s SIGTERM, after 2 s more SIGKILL -- first the graph's nodes
-(each waits until its messages are acknowledged, :func:`esdi_ros.nodes.common.wait_acked`),
-then, once they have exited, the ``stop_last`` nodes (the recorder), which so receive
-every message the others sent.  If any node exits before
-the plant has finished, or the plant fails, or the launcher gets Ctrl-C / SIGTERM, the
-same stop sequence runs at once; if the launcher itself is killed, each node gets
-SIGTERM from the kernel (PR_SET_PDEATHSIG).  The Fast DDS shared-memory files (``/dev/shm/fastrtps_*``)
-that a SIGKILLed node owned are removed unless another process still uses them (see
-:func:`owned_shm`).
-The result names the first node that failed, its error line and its log.
+End: when the plant reports ``finished`` with 0 the run is complete; the plant's own
+process and those of nodes with ``ends_itself=True`` get ``finish_timeout`` s to exit on
+their own, then every process still running gets SIGINT, after ``grace`` s SIGTERM,
+after 2 s more SIGKILL -- first the processes without a ``stop_last`` node (each node
+waits until its messages are acknowledged, :func:`esdi_ros.nodes.runtime.wait_acked`),
+then, once they have exited, those with one (the recorder), which so receive every
+message the others sent (inside one process the container keeps that order).  If any
+process exits before the plant has finished, or the plant fails, or the launcher gets
+Ctrl-C / SIGTERM, the same stop sequence runs at once; if the launcher itself is killed,
+each process gets SIGTERM from the kernel (PR_SET_PDEATHSIG).  The Fast DDS shared-memory
+files (``/dev/shm/fastrtps_*``) that a SIGKILLed process owned are removed unless another
+process still uses them (see :func:`owned_shm`).  The result names the node that failed
+(from its ``error`` event; a composed process that died without one is named with its
+nodes), its error and its log.
 """
 from __future__ import annotations
 
@@ -99,7 +109,7 @@ class NodeSpec:
     replaces ``[sys.executable, '-m', module]`` (e.g. a script).  ``params`` (nested or
     dotted keys) go into ``<name>.params.yaml`` after the scenario's file (with
     ``use_sim_time: true`` unless given).  ``wait``: the plant waits for this node's
-    readiness report (the node must run a :class:`~esdi_ros.nodes.common.ReadyReporter`).
+    readiness report (the node must run a :class:`~esdi_ros.nodes.readiness.ReadyReporter`).
     ``ends_itself``: after the plant finished, give the node ``finish_timeout`` s to
     exit on its own before it gets SIGINT.  ``stop_last``: a listener (the recorder)
     that gets SIGINT only once every other node has exited (:meth:`Graph.stop`)."""

@@ -51,3 +51,15 @@ def test_fig2_min_radius_matches_closed_form(capsys, config_dir, tmp_path):
 def test_bad_arguments_give_one_line_errors(capsys, config_dir, argv, message):
     code, out, err = run(capsys, config_dir / 'fig4_disk_a1.yaml', *argv)
     assert code == 2 and message in err and len(err.strip().splitlines()) == 1
+
+
+def test_core_errors_name_arguments_and_the_command_names_flags(config_dir, capsys):
+    """The core says ``grid = 3`` (its argument); ``esdi landscape`` says ``--grid 3``."""
+    import pytest
+    from esdi_ros.core import landscape
+    from esdi_ros.core.errors import ParameterError
+    with pytest.raises(ParameterError, match=r'^region = 1 0 0 1: expected finite X0 < X1') as err:
+        landscape.Region(1.0, 0.0, 0.0, 1.0)
+    assert err.value.argument == 'region'
+    code, _, errtext = run(capsys, config_dir / 'fig4_disk_a1.yaml', '--grid', '3')
+    assert code == 2 and 'esdi landscape: error: --grid 3: expected a whole number' in errtext, errtext

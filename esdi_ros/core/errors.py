@@ -11,7 +11,15 @@ class EsdiError(Exception):
 
 
 class ParameterError(EsdiError, ValueError):
-    """A parameter value is out of range, of the wrong type, or unknown."""
+    """A parameter value is out of range, of the wrong type, or unknown.
+
+    ``argument`` names the function argument at fault when the message begins with it
+    (``region = ...: expected ...``): the command line maps it to its own flag
+    (:func:`esdi_ros.cli.main`: ``--region ...``), so the core never names a flag."""
+
+    def __init__(self, message: str = '', argument: str | None = None):
+        super().__init__(message)
+        self.argument = argument
 
 
 class ScenarioError(ParameterError):

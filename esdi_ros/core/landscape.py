@@ -121,8 +121,8 @@ class Region:
     def __post_init__(self):
         vals = (self.x0, self.x1, self.y0, self.y1)
         if not all(np.isfinite(v) for v in vals) or self.x1 <= self.x0 or self.y1 <= self.y0:
-            raise ParameterError(f'--region {" ".join(f"{v:g}" for v in vals)}: expected finite '
-                                 'X0 < X1 and Y0 < Y1')
+            raise ParameterError(f'region = {" ".join(f"{v:g}" for v in vals)}: expected finite '
+                                 'X0 < X1 and Y0 < Y1', 'region')
 
     @property
     def size(self) -> float:
@@ -165,7 +165,7 @@ def default_region(field: Field, manifold: Manifold, start) -> Region:
 
 def _check_grid(n):
     if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 8:
-        raise ParameterError(f'--grid {n!r}: expected a whole number of grid points >= 8')
+        raise ParameterError(f'grid = {n!r}: expected a whole number of grid points >= 8', 'grid')
     return int(n)
 
 
@@ -567,7 +567,7 @@ def analyze_1d(field: Field, a: float, interval=None, n: int = 801) -> Landscape
         interval = (float(theta_star_psi[0]) - 3.0, float(theta_star_psi[0]) + 3.0)
     t0, t1 = (float(v) for v in interval)
     if not (np.isfinite(t0) and np.isfinite(t1) and t1 > t0):
-        raise ParameterError(f'--region {t0:g} {t1:g}: expected finite T0 < T1')
+        raise ParameterError(f'region = {t0:g} {t1:g}: expected finite T0 < T1', 'region')
     n = _check_grid(n)
     theta = np.linspace(t0, t1, n)
     pb_quad = averaging.psi_bar_1d(field, a, theta)
@@ -703,7 +703,7 @@ def min_radius(holds, lo: float, hi: float, scan: int = 16, tol: float = 1e-3) -
     if not (np.isfinite(lo) and np.isfinite(hi) and 0 < lo < hi):
         raise ParameterError(f'radius range {lo!r} .. {hi!r}: expected 0 < low < high')
     if not (np.isfinite(tol) and tol > 0):
-        raise ParameterError(f'--tol {tol!r}: expected a number > 0')
+        raise ParameterError(f'tol = {tol!r}: expected a number > 0', 'tol')
     if isinstance(scan, bool) or not isinstance(scan, (int, np.integer)) or scan < 2:
         raise ParameterError(f'scan {scan!r}: expected a whole number >= 2')
     grid = np.linspace(lo, hi, int(scan))

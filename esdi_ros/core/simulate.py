@@ -101,7 +101,7 @@ class Trajectory:
 def _steps(sc: Scenario, duration):
     if duration is not None:
         if not (np.isfinite(duration) and duration > 0):
-            raise ParameterError(f'--duration must be > 0 s, got {duration!r}')
+            raise ParameterError(f'duration = {duration!r}: expected a number of seconds > 0', 'duration')
         return int(round(duration / sc.h))
     return sc.steps
 
