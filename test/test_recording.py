@@ -94,3 +94,22 @@ def test_recorder_default_topics_follow_the_table(toy, ss_traj):
     # as before: the source-seeking graph's topics, also without a scenario
     assert default_topics([''], sc) == list(recording.graph_topics('source_seeking')) == default_topics([''], None)
     assert default_topics(['a', '', '/b'], toy_sc) == ['a', '/b']
+
+
+def test_every_graph_description_is_consistent():
+    """Each GraphSpec names functions that exist, node classes that exist in their modules
+    (what the container imports), topics published and taken by its own nodes, and a
+    plant that owns /clock and is the last node (started last)."""
+    import importlib
+    from esdi_ros.core import graphs
+    for spec in graphs.GRAPHS.values():
+        for what, ref in spec.impl.items():
+            if ref is not None:
+                assert callable(spec.function(what)), (spec.name, what)
+        for node in (*spec.nodes, *graphs.TOOL_NODES):
+            assert isinstance(getattr(importlib.import_module(node.module), node.cls), type), node
+        names = set(spec.node_names)
+        assert spec.node_names[-1] == spec.plant and spec.topic('/clock').publisher == spec.plant
+        assert spec.field_node in names and spec.state_topic in {t.name for t in spec.step_topics}
+        for t in spec.topics:
+            assert t.publisher in names and set(t.subscribers) <= names, (spec.name, t)

@@ -119,11 +119,12 @@ def report_recording(path, grid: int = 120, text: bool = True) -> tuple:
     import pathlib
 
     from ..core import checks, recording
-    from . import check, plot
+    from .. import figures
+    from . import check
     run = recording.read_run(path)
     report = checks.check_run(run, expect='any')
     png = pathlib.Path(str(pathlib.Path(path)).rstrip('/') + '.png')
-    report['plot'] = plot.plot_run(run, png, grid=grid, report=report)
+    report['plot'] = figures.plot_run(run, png, grid=grid, report=report)
     if text:
         print(check.summary(report))
         print(f'  plot             {png}')

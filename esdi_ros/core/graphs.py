@@ -172,7 +172,6 @@ FIELD_MAP_TOPICS = (
 
 _SIM = 'esdi_ros.core.simulate'
 _CHECKS = 'esdi_ros.core.checks'
-_CMD = 'esdi_ros.commands'   # the text report and the plot of a recorded run
 
 #: THE table of the graphs (module docstring)
 GRAPHS = {
@@ -200,7 +199,7 @@ GRAPHS = {
               'averaged': f'{_SIM}:run_ss_averaged', 'batch': f'{_SIM}:run_batch',
               'sim_report': f'{_SIM}:ss_report', 'consistency': 'esdi_ros.core.scenario:check_source_seeking',
               'check': f'{_CHECKS}:check_ss_run', 'resimulate': f'{_CHECKS}:resimulate_ss',
-              'summary': f'{_CMD}.check:ss_summary', 'plot': f'{_CMD}.plot:plot_ss_run'},
+              'summary': f'{_CHECKS}:ss_summary', 'plot': 'esdi_ros.figures:plot_ss_run'},
     ),
     'classical_es': GraphSpec(
         name='classical_es', title='classical extremum seeking (Section 3)',
@@ -222,7 +221,7 @@ GRAPHS = {
               'averaged': f'{_SIM}:run_es_averaged', 'batch': None,
               'sim_report': f'{_SIM}:es_report', 'consistency': 'esdi_ros.core.scenario:check_classical_es',
               'check': f'{_CHECKS}:check_es_run', 'resimulate': f'{_CHECKS}:resimulate_es',
-              'summary': f'{_CMD}.check:es_summary', 'plot': f'{_CMD}.plot:plot_es_run'},
+              'summary': f'{_CHECKS}:es_summary', 'plot': 'esdi_ros.figures:plot_es_run'},
     ),
 }
 
