@@ -304,8 +304,7 @@ def composable(spec: NodeSpec) -> bool:
     """Whether ``spec`` is one of the package's nodes (a container can run it): no own
     command line, module, or ros-args."""
     from .core import graphs
-    known = {n.name for g in graphs.GRAPHS.values() for n in g.nodes} | {n.name for n in graphs.TOOL_NODES}
-    return spec.argv is None and spec.module is None and not spec.ros_args and spec.name in known
+    return spec.argv is None and spec.module is None and not spec.ros_args and spec.name in graphs.composable_nodes()
 
 
 def parse_compose(compose, sc: Scenario, extra=()) -> list:
@@ -320,7 +319,7 @@ def parse_compose(compose, sc: Scenario, extra=()) -> list:
     from .core import graphs
     specs = {n: NodeSpec(n) for n in sc.nodes}
     specs.update({x.name: x for x in extra})
-    order = list(sc.nodes[:-1]) + [x.name for x in extra] + [sc.plant_node]
+    order = [n for n in sc.nodes if n != sc.plant_node] + [x.name for x in extra] + [sc.plant_node]
     mode = 'separate' if compose is None else str(compose).strip()
     if mode == 'separate':
         return [(n,) for n in order]
@@ -579,9 +578,12 @@ class Graph:
                 plant_rc = self._plant_done()
                 if plant_rc is not None:
                     if plant_rc != 0:
-                        failed, message, code = self._failure(self.plant_process, plant_rc, node=self.plant)
+                        # the plant's own failure, or its process died (then named with its nodes)
+                        node = self.plant if self.plant in self.status.finished else None
+                        failed, message, code = self._failure(self.plant_process, plant_rc, node=node)
                     break
-                dead = [(n, p.returncode) for n, p in self.procs.items() if p.poll() is not None
+                dead = [(n, p.returncode) for n, p in self.procs.items()
+                        if n != self.plant_process and p.poll() is not None
                         and not (p.returncode == 0 and set(n.split('+')) <= self._self_ending)]
                 if dead:
                     failed, message, code = self._failure(*dead[0])

@@ -249,7 +249,33 @@ def test_container_refuses_unknown_nodes():
     assert p.returncode == 2
     lines = p.stderr.strip().splitlines()
     assert len(lines) == 1 and "lidar" in lines[0] and 'container: error:' in lines[0], lines
-    from esdi_ros.nodes.container import composable_nodes
+    composable_nodes = graphs.composable_nodes
     assert set(composable_nodes()) == {n.name for g in graphs.GRAPHS.values() for n in g.nodes} | {
         'recorder', 'field_map'}
     assert all(n in lines[0] for n in composable_nodes())
+
+
+def test_a_callback_error_is_named_by_its_node():
+    """An exception out of a composed process's executor is attributed to the node whose
+    method raised it (the innermost frame of the traceback), not to the container."""
+    from esdi_ros.nodes.runtime import _node_of
+
+    class Fake:
+        def __init__(self, name):
+            self.name = name
+
+        def get_name(self):
+            return self.name
+
+        def on_message(self, other):
+            other.fail_inside()
+
+        def fail_inside(self):
+            raise RuntimeError('boom')
+
+    a, b = Fake('sensor'), Fake('highpass')
+    with pytest.raises(RuntimeError) as err:
+        a.on_message(b)
+    assert _node_of(err.value, [a, b], 'container') == 'highpass'
+    assert _node_of(RuntimeError('no traceback'), [a, b], 'container') == 'container'
+    assert _node_of(RuntimeError('no traceback'), [a], 'container') == 'sensor'

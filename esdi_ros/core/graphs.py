@@ -44,12 +44,14 @@ ROLES = ('plant', 'sensor', 'filter', 'controller', 'tool')
 class GraphNode:
     """One node of a graph: its default ``name`` (= its params-file section), its
     ``role`` (:data:`ROLES`), and where its code is: ``module`` (run with ``python -m``)
-    and ``cls`` (the rclpy Node class, for composed processes)."""
+    and ``cls`` (the rclpy Node class, for composed processes); ``composable``: whether
+    it can share a process (the replay, a player with its own loop, cannot)."""
 
     name: str
     role: str
     module: str
     cls: str
+    composable: bool = True      # a container (one process, several nodes) can run it
 
 
 @dataclass(frozen=True)
@@ -159,9 +161,10 @@ class GraphSpec:
         return self.impl.get(what) is not None
 
 
-def _n(name, role, module=None, cls=None) -> GraphNode:
+def _n(name, role, module=None, cls=None, composable=True) -> GraphNode:
     module = module or name
-    return GraphNode(name, role, f'esdi_ros.nodes.{module}', cls or ''.join(p.title() for p in module.split('_')))
+    return GraphNode(name, role, f'esdi_ros.nodes.{module}', cls or ''.join(p.title() for p in module.split('_')),
+                     composable)
 
 
 #: the topics of tool nodes that run beside a graph (not per step, not recorded by default)
@@ -226,7 +229,7 @@ GRAPHS = {
 }
 
 #: nodes that may run beside any graph (their params-file sections are validated when present)
-TOOL_NODES = (_n('recorder', 'tool'), _n('replay', 'tool'), _n('field_map', 'tool'))
+TOOL_NODES = (_n('recorder', 'tool'), _n('replay', 'tool', composable=False), _n('field_map', 'tool'))
 
 DEFAULT_GRAPH = 'source_seeking'
 
@@ -244,6 +247,13 @@ def tool_node(name: str) -> GraphNode:
         if n.name == name:
             return n
     raise ParameterError(f'no tool node {name!r} (tool nodes: {", ".join(n.name for n in TOOL_NODES)})')
+
+
+def composable_nodes() -> dict:
+    """{node name: GraphNode} of every node of the package that a container can run."""
+    out = {n.name: n for g in GRAPHS.values() for n in g.nodes if n.composable}
+    out.update({n.name: n for n in TOOL_NODES if n.composable})
+    return out
 
 
 def graph_of_topics(topic_names) -> str | None:

@@ -30,16 +30,9 @@ from .runtime import run_nodes
 NAME = 'container'
 
 
-def composable_nodes() -> dict:
-    """{node name: GraphNode} of every node a container can run."""
-    out = {n.name: n for g in graphs.GRAPHS.values() for n in g.nodes}
-    out.update({n.name: n for n in graphs.TOOL_NODES if n.name != 'replay'})
-    return out
-
-
 def node_classes(names) -> list:
     """The rclpy Node classes of ``names`` (ValueError naming the bad one)."""
-    known = composable_nodes()
+    known = graphs.composable_nodes()
     seen, out = set(), []
     for name in names:
         if name not in known:

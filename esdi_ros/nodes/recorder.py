@@ -62,6 +62,7 @@ from .callbacks import steady_clock
 from .messages import message_class
 from .parameters import declare_bag_parameters, scenario_of
 from .readiness import ReadyReporter
+from . import status
 from .runtime import run_nodes
 
 NODE = 'recorder'
@@ -240,6 +241,9 @@ class Recorder(Node):
         runner already), else 0."""
         meta = self.finish()
         if self.failed is not None:
+            if self.exit_code is not None and not getattr(self, 'reported', False):   # failed in drain/close
+                print(f'{NODE}: error: {self.failed}', file=sys.stderr)
+                status.emit('error', NODE, message=str(self.failed))
             return 1
         if meta is not None:
             counts = ', '.join(f'{t} {self.count.get(t, 0)}' for t in self.topics)

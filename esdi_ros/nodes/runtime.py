@@ -182,6 +182,7 @@ def _name(node_or_cls) -> str:
 
 def _report_end(node):
     """The node has ended by itself: its error line (stderr and status) and ``finished``."""
+    node.reported = True
     name = node.get_name()
     if node.error:
         print(f'{name}: error: {node.error}', file=sys.stderr, flush=True)
@@ -232,7 +233,7 @@ def run_nodes(classes, args=None, label: str | None = None) -> int:
             except (KeyboardInterrupt, ExternalShutdownException):
                 break
             except Exception as err:             # a bug in a callback: name its node, keep the trace
-                name = getattr(err, 'esdi_node', None) or (nodes[0].get_name() if len(nodes) == 1 else label)
+                name = _node_of(err, nodes, label)
                 print(f'{name}: error: {type(err).__name__}: {err}', file=sys.stderr)
                 traceback.print_exc()
                 status.emit('error', name, message=f'{type(err).__name__}: {err}')
@@ -245,15 +246,22 @@ def run_nodes(classes, args=None, label: str | None = None) -> int:
                 code = max(code, node.exit_code)
             if code:
                 break
-        for node in nodes:
-            if getattr(node, 'STOP_LAST', False):
-                continue
-            left = wait_acked(node)
+        for node in nodes:                       # no more steps (a realtime plant's thread)
+            halt = getattr(node, 'halt', None)
+            if halt is not None:
+                halt()
+        first = [n for n in nodes if not getattr(n, 'STOP_LAST', False)]
+        deadline = time.monotonic() + STOP_ACK_TIMEOUT          # one budget for the whole process
+        for node in first:
+            left = wait_acked(node, max(deadline - time.monotonic(), 0.0))
             if left:
                 print(f'{node.get_name()}: warning: not acknowledged by every subscriber within '
                       f'{STOP_ACK_TIMEOUT:g} s: ' + ', '.join(left), file=sys.stderr)
-        for node in nodes:
-            if getattr(node, 'STOP_LAST', False) and code == 0:
+        last = [n for n in nodes if getattr(n, 'STOP_LAST', False)]
+        if last and code == 0:
+            for node in first:                   # the recorder drains alone: the loop is over
+                executor.remove_node(node)
+            for node in last:
                 node.drain(executor)
     finally:
         for node in nodes:
@@ -265,6 +273,20 @@ def run_nodes(classes, args=None, label: str | None = None) -> int:
             node.destroy_node()
         rclpy.try_shutdown()
     return code
+
+
+def _node_of(err: BaseException, nodes, label: str) -> str:
+    """The name of the node whose method raised ``err`` (the innermost frame of the
+    traceback whose ``self`` is one of ``nodes``), else the only node's, else ``label``."""
+    import traceback as tb_
+    found = None
+    for frame, _ in tb_.walk_tb(err.__traceback__):
+        me = frame.f_locals.get('self')
+        if any(me is n for n in nodes):
+            found = me
+    if found is not None:
+        return found.get_name()
+    return nodes[0].get_name() if len(nodes) == 1 else label
 
 
 def share_time_source(nodes):

@@ -235,16 +235,17 @@ class SteppingPlant(EsdiNode):
                     self.ages.append(self.k - j)         # 0: the input of sample k is here
                     self.advance(u)
         except Exception as err:                         # noqa: BLE001 -- reported, the run ends
-            if self.state == 'running':
+            if self.state != 'stopped' and self.exit_code is None:
                 self.fail(f'realtime loop: {type(err).__name__}: {err}')
 
-    def close(self):
-        """Before the node is destroyed (:func:`~esdi_ros.nodes.runtime.run_nodes`): stop
-        the realtime thread."""
-        if self.state == 'running':
+    def halt(self):
+        """The run is being stopped (:func:`~esdi_ros.nodes.runtime.run_nodes`, right after
+        spinning ends): no more steps; the realtime thread ends (at most its current step
+        or, in :meth:`complete`, its wait for acknowledgements)."""
+        if self.state in ('waiting', 'running'):
             self.state = 'stopped'
-        if self.rt_thread is not None:
-            self.rt_thread.join(timeout=2.0)
+        if self.rt_thread is not None and self.rt_thread is not threading.current_thread():
+            self.rt_thread.join(timeout=ACK_TIMEOUT + 1.0)
 
     # -- watchdog, progress, end -------------------------------------------------------------
     @guarded
