@@ -47,6 +47,16 @@ def test_request_realtime_without_permission(monkeypatch):
     assert stepping.request_realtime(50) == 'Operation not permitted'
 
 
+def _may_sched_fifo(priority: int) -> bool:
+    """Whether this process may ask for SCHED_FIFO: CAP_SYS_NICE (bit 23 of CapEff) or an
+    RLIMIT_RTPRIO of at least ``priority`` (the kernel's rule; checked without changing
+    this process's scheduling)."""
+    import resource
+    caps = next(int(line.split()[1], 16) for line in open('/proc/self/status') if line.startswith('CapEff:'))
+    soft, _ = resource.getrlimit(resource.RLIMIT_RTPRIO)
+    return bool(caps & (1 << 23)) or soft == resource.RLIM_INFINITY or soft >= priority
+
+
 def _run(args, tmp_path, prefix=()):
     env = {**os.environ, 'ROS_DOMAIN_ID': str(launch.choose_domain_id(env={}))}
     run_dir = tmp_path / 'run'
@@ -63,7 +73,7 @@ def test_realtime_with_rt_priority_completes(tmp_path, compose):
     assert p.returncode == 0, p.stderr
     s = json.loads(p.stdout)
     assert s['mode'] == 'realtime' and s['steps'] == 200 and s['rt_priority'] == 20
-    assert s['rt_priority_applied'] is (os.geteuid() == 0)
+    assert s['rt_priority_applied'] is _may_sched_fifo(20)
     assert s['achieved_rate_hz'] == pytest.approx(200.0, rel=0.05)
     assert 0.0 <= s['late_fraction'] <= 1.0 and s['force_age_mean_samples'] >= 0.0
 

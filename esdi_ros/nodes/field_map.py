@@ -69,7 +69,7 @@ class FieldMap(runtime.EsdiNode):
         if sc is None:
             raise ParameterError("scenario_file = '': expected a scenario file (or a --params-file that is "
                                  'one, with the esdi section)')
-        if sc.graph != 'source_seeking':
+        if sc.spec.field_dim != 2:
             raise ParameterError(f'{sc.source}: the {sc.graph} graph has no 2-D landscape; field_map '
                                  'shows psi_bar_M of a source_seeking scenario')
         plant = sc.node('plant')

@@ -78,7 +78,7 @@ SENT_RING = 4096
 #: realtime: steps one wake-up may take to catch up with deadlines that passed meanwhile
 MAX_CATCH_UP = 10
 #: realtime: the longest the stepping thread waits for the GIL (s; Python's default 5 ms;
-#: set to at most a tenth of the period)
+#: set to a tenth of the period, within 50 us .. 5 ms)
 SWITCH_INTERVAL = 0.005
 
 
@@ -179,7 +179,7 @@ class SteppingPlant(EsdiNode):
             self.slot = 0
             # the thread must get the GIL at its deadline, not after the interpreter's default
             # switch interval (5 ms) while an executor thread runs callbacks (composed nodes)
-            sys.setswitchinterval(min(SWITCH_INTERVAL, self.period / 10))
+            sys.setswitchinterval(min(SWITCH_INTERVAL, max(self.period / 10, 5e-5)))
             self.rt_thread = threading.Thread(target=self.realtime_loop, name=f'{self.get_name()} realtime',
                                               daemon=True)
             self.rt_thread.start()
