@@ -57,6 +57,8 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+from processes import die_with_parent, stop_all  # noqa: E402  (bench/, this script's folder)
+
 RING = 4
 DEPTH = 10000            # keep-last depth of the data topics (as the nodes)
 BUSY = 2                 # busy processes of the loaded realtime rows
@@ -107,33 +109,10 @@ def spin_until(ex, done, stop: threading.Event, timeout: float = math.inf) -> bo
     return True
 
 
-def _die_with_parent():
-    """In the child before exec: SIGTERM when the bench dies (PR_SET_PDEATHSIG)."""
-    try:
-        import ctypes
-        ctypes.CDLL(None).prctl(1, signal.SIGTERM)
-    except (OSError, AttributeError):
-        pass
-
-
 def start(args, **kw) -> subprocess.Popen:
     """Start ``args`` (this file's arguments, or a full command if it begins with '-c')."""
     cmd = [sys.executable] + (args if args[0] == '-c' else [__file__] + [str(a) for a in args])
-    return subprocess.Popen(cmd, stdin=subprocess.DEVNULL, preexec_fn=_die_with_parent, **kw)
-
-
-def stop(procs, grace: float = 10.0):
-    """SIGINT to every running process of ``procs``, SIGKILL after ``grace`` s."""
-    for p in procs:
-        if p.poll() is None:
-            p.send_signal(signal.SIGINT)
-    deadline = time.monotonic() + grace
-    for p in procs:
-        try:
-            p.wait(timeout=max(deadline - time.monotonic(), 0.1))
-        except subprocess.TimeoutExpired:
-            p.kill()
-            p.wait()
+    return subprocess.Popen(cmd, stdin=subprocess.DEVNULL, preexec_fn=die_with_parent, **kw)
 
 
 def measure(args, others=(), timeout: float = 600.0) -> str:
@@ -150,7 +129,7 @@ def measure(args, others=(), timeout: float = 600.0) -> str:
             raise RuntimeError(f'bench/graph.py {" ".join(map(str, args))}: exit code {p.returncode}')
         return out.strip().splitlines()[-1]
     finally:
-        stop(procs)
+        stop_all(procs)
 
 
 @contextlib.contextmanager
@@ -161,7 +140,7 @@ def busy(n: int):
         procs = [start(['-c', 'while True: pass'], stderr=subprocess.DEVNULL) for _ in range(n)]
         yield
     finally:
-        stop(procs, grace=2.0)
+        stop_all(procs, grace=2.0)
 
 
 def ring_node(role: int, steps: int) -> int:

@@ -48,6 +48,8 @@ import time
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+from processes import die_with_parent, stop_all  # noqa: E402  (bench/, this script's folder)
+
 # esdi_ros.core is imported where it is used: the publisher and counter processes need none of it
 
 BIN = pathlib.Path(sys.executable).parent
@@ -83,29 +85,6 @@ def init_ros():
     signal.signal(signal.SIGTERM, handler)
     rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
     return stop
-
-
-def _die_with_parent():
-    """In the child before exec: SIGTERM when the bench dies (PR_SET_PDEATHSIG)."""
-    try:
-        import ctypes
-        ctypes.CDLL(None).prctl(1, signal.SIGTERM)
-    except (OSError, AttributeError):
-        pass
-
-
-def stop_all(procs, grace: float = 30.0):
-    """SIGINT to every running process of ``procs``, SIGKILL after ``grace`` s."""
-    for p in procs:
-        if p.poll() is None:
-            p.send_signal(signal.SIGINT)
-    deadline = time.monotonic() + grace
-    for p in procs:
-        try:
-            p.wait(timeout=max(deadline - time.monotonic(), 0.1))
-        except subprocess.TimeoutExpired:
-            p.kill()
-            p.wait()
 
 
 def messages(steps: int):
@@ -230,15 +209,15 @@ def through_ros(kind, msgs, types, workdir):
             topics = '[' + ','.join(f"'{t}'" for t in types) + ']'
             rx = subprocess.Popen([str(BIN / 'recorder'), '--ros-args', '-p', f'bag:={path}', '-p',
                                    f'topics:={topics}', '-p', f'queue_depth:={len(msgs)}'], env=env,
-                                  stdin=subprocess.DEVNULL, stdout=log, stderr=log, preexec_fn=_die_with_parent)
+                                  stdin=subprocess.DEVNULL, stdout=log, stderr=log, preexec_fn=die_with_parent)
         else:
             rx = subprocess.Popen([sys.executable, __file__, '--counter', types_json, str(len(msgs))], env=env,
                                   stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, stderr=log, text=True,
-                                  preexec_fn=_die_with_parent)
+                                  preexec_fn=die_with_parent)
         procs.append(rx)
         tx = subprocess.Popen([sys.executable, __file__, '--publisher', str(dump), types_json], env=env,
                               stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, stderr=log, text=True,
-                              preexec_fn=_die_with_parent)
+                              preexec_fn=die_with_parent)
         procs.append(tx)
         out, _ = tx.communicate(timeout=600)
         if tx.returncode != 0:
@@ -262,7 +241,7 @@ def through_ros(kind, msgs, types, workdir):
         sys.stderr.write((workdir / f'{kind}.log').read_text()[-3000:])
         raise
     finally:
-        stop_all(procs)
+        stop_all(procs, grace=30.0)
         log.close()
     span = (last - first) / 1e9
     pub_span = (pub['last_ns'] - pub['first_ns']) / 1e9

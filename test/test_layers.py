@@ -27,12 +27,14 @@ def module_name(path: pathlib.Path) -> str:
     return '.'.join(parts)
 
 
-def imports(path: pathlib.Path) -> set:
+def imports(path: pathlib.Path, package: str | None = None) -> set:
     """The modules ``path`` imports, absolute (anywhere in the file, also inside functions):
     for ``from M import a`` both M and M.a (a may be a submodule); also literal
-    ``importlib.import_module('...')`` / ``__import__('...')`` calls."""
+    ``importlib.import_module('...')`` / ``__import__('...')`` calls.  Relative imports
+    resolve against ``package`` (default: the package of ``path`` in the repository)."""
     tree = ast.parse(path.read_text(encoding='utf-8'), str(path))
-    package = module_name(path) if path.name == '__init__.py' else module_name(path).rpartition('.')[0]
+    if package is None:
+        package = module_name(path) if path.name == '__init__.py' else module_name(path).rpartition('.')[0]
     out = set()
     for node in ast.walk(tree):
         if isinstance(node, ast.Import):

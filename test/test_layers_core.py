@@ -17,6 +17,7 @@ import pytest
 import yaml
 
 from esdi_ros.core import bag, cdr
+from test_layers import imports
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 CORE = ROOT / 'esdi_ros' / 'core'
@@ -25,30 +26,9 @@ FORBIDDEN = ('esdi_ros.core.scenario', 'esdi_ros.core.graphs', 'esdi_ros.core.re
 
 
 def imported_modules(path: pathlib.Path) -> set:
-    """The modules ``path`` imports (absolute names), anywhere in the file: ``import M``;
-    ``from M import a`` gives M and M.a (a may be a submodule); relative imports resolved
-    against esdi_ros.core; literal ``importlib.import_module('...')`` / ``__import__``."""
-    tree = ast.parse(path.read_text(encoding='utf-8'), str(path))
-    package = 'esdi_ros.core'
-    out = set()
-    for node in ast.walk(tree):
-        if isinstance(node, ast.Import):
-            out.update(a.name for a in node.names)
-        elif isinstance(node, ast.ImportFrom):
-            if node.level:
-                base = package.split('.')
-                base = base[:len(base) - (node.level - 1)]
-                mod = '.'.join(base + ([node.module] if node.module else []))
-            else:
-                mod = node.module
-            out.add(mod)
-            out.update(f'{mod}.{a.name}' for a in node.names if a.name != '*')
-        elif (isinstance(node, ast.Call) and node.args and isinstance(node.args[0], ast.Constant)
-              and isinstance(node.args[0].value, str)
-              and (getattr(node.func, 'attr', None) == 'import_module'
-                   or getattr(node.func, 'id', None) in ('import_module', '__import__'))):
-            out.add(node.args[0].value)
-    return out
+    """The modules ``path`` imports (absolute names), anywhere in the file, relative imports
+    resolved against esdi_ros.core (the reader of test_layers.py)."""
+    return imports(path, 'esdi_ros.core')
 
 
 def _forbidden(path) -> list:
