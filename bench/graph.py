@@ -57,7 +57,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from processes import die_with_parent, stop_all  # noqa: E402  (bench/, this script's folder)
+from processes import die_with_parent, init_ros, make_executor, stop_all  # noqa: E402  (bench/, this script's folder)
 
 RING = 4
 DEPTH = 10000            # keep-last depth of the data topics (as the nodes)
@@ -72,31 +72,6 @@ def data_qos():
     from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
     return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=DEPTH, reliability=ReliabilityPolicy.RELIABLE,
                       durability=DurabilityPolicy.VOLATILE)
-
-
-def make_executor():
-    """EventsExecutor (SingleThreadedExecutor with ESDI_EXECUTOR=single), as the nodes.
-    Only spin_once is used: EventsExecutor.spin() does not run timers in this rclpy."""
-    if os.environ.get('ESDI_EXECUTOR', 'events') == 'single':
-        from rclpy.executors import SingleThreadedExecutor
-        return SingleThreadedExecutor()
-    from rclpy.experimental import EventsExecutor
-    return EventsExecutor()
-
-
-def init_ros() -> threading.Event:
-    """rclpy.init without rclpy's signal handlers: SIGINT / SIGTERM set the returned flag,
-    the process leaves its spin loop and exits cleanly (exit code 0)."""
-    import rclpy
-    from rclpy.signals import SignalHandlerOptions
-    stop = threading.Event()
-
-    def handler(signum, frame):
-        stop.set()
-    signal.signal(signal.SIGINT, handler)
-    signal.signal(signal.SIGTERM, handler)
-    rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
-    return stop
 
 
 def spin_until(ex, done, stop: threading.Event, timeout: float = math.inf) -> bool:

@@ -1,9 +1,12 @@
-"""What the benches share for their child processes: they die with the bench, and they are
-stopped (SIGINT, then SIGKILL) in a ``finally``."""
+"""What the benches share for their child processes: they die with the bench, they are
+stopped (SIGINT, then SIGKILL) in a ``finally``, and the ROS ones start rclpy with a
+quiet stop flag and the nodes' executor."""
 from __future__ import annotations
 
+import os
 import signal
 import subprocess
+import threading
 import time
 
 
@@ -28,3 +31,28 @@ def stop_all(procs, grace: float = 10.0):
         except subprocess.TimeoutExpired:
             p.kill()
             p.wait()
+
+
+def make_executor():
+    """EventsExecutor (SingleThreadedExecutor with ESDI_EXECUTOR=single), as the nodes.
+    Only spin_once is used: EventsExecutor.spin() does not run timers in this rclpy."""
+    if os.environ.get('ESDI_EXECUTOR', 'events') == 'single':
+        from rclpy.executors import SingleThreadedExecutor
+        return SingleThreadedExecutor()
+    from rclpy.experimental import EventsExecutor
+    return EventsExecutor()
+
+
+def init_ros() -> threading.Event:
+    """rclpy.init without rclpy's signal handlers: SIGINT / SIGTERM set the returned flag,
+    the process leaves its spin loop and exits cleanly (exit code 0)."""
+    import rclpy
+    from rclpy.signals import SignalHandlerOptions
+    stop = threading.Event()
+
+    def handler(signum, frame):
+        stop.set()
+    signal.signal(signal.SIGINT, handler)
+    signal.signal(signal.SIGTERM, handler)
+    rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
+    return stop

@@ -48,7 +48,7 @@ import time
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from processes import die_with_parent, stop_all  # noqa: E402  (bench/, this script's folder)
+from processes import die_with_parent, init_ros, make_executor, stop_all  # noqa: E402  (bench/, this script's folder)
 
 # esdi_ros.core is imported where it is used: the publisher and counter processes need none of it
 
@@ -59,32 +59,6 @@ def message_class(type_name: str):
     """The Python message class of 'pkg/msg/Type'."""
     pkg, ns, name = type_name.split('/')
     return getattr(importlib.import_module(f'{pkg}.{ns}'), name)
-
-
-def make_executor():
-    """EventsExecutor (SingleThreadedExecutor with ESDI_EXECUTOR=single), as the nodes;
-    only its spin_once is used."""
-    if os.environ.get('ESDI_EXECUTOR', 'events') == 'single':
-        from rclpy.executors import SingleThreadedExecutor
-        return SingleThreadedExecutor()
-    from rclpy.experimental import EventsExecutor
-    return EventsExecutor()
-
-
-def init_ros():
-    """rclpy.init without rclpy's signal handlers: SIGINT / SIGTERM set the returned flag."""
-    import threading
-
-    import rclpy
-    from rclpy.signals import SignalHandlerOptions
-    stop = threading.Event()
-
-    def handler(signum, frame):
-        stop.set()
-    signal.signal(signal.SIGINT, handler)
-    signal.signal(signal.SIGTERM, handler)
-    rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
-    return stop
 
 
 def messages(steps: int):
