@@ -1,10 +1,9 @@
 """Composed runs (``esdi run --compose``): several of the package's nodes in one process on
 one executor (the ``container``), for both graphs.
 
-Every composition computes the same floating-point operations in the same order as the
-separate graph and ``run_digital(per_node=True)``, so the recorded topics are equal bit for
-bit (np.array_equal, no tolerance); against ``esdi simulate``'s fast loop the bound is
-1e-9 (it agrees with per_node to ~1e-13, test_simulate.py).  Failures inside a composed
+Every composition calls the same kernels (esdi_ros.core.kernels) in the same order as the
+separate graph and ``esdi simulate``'s compiled loop, so the recorded topics are equal bit
+for bit (np.array_equal, no tolerance) to both.  Failures inside a composed
 process name the node; Ctrl-C finishes the bag; bad --compose values fail before any
 process starts.
 """
@@ -122,16 +121,14 @@ def _values(run) -> dict:
     (FIG2, ('/**.sample_rate=2.5', 'siso_plant.duration=400.0')),
 ])
 def test_compositions_are_bit_identical(tmp_path, path, sets):
-    """separate == single == groups == run_digital(per_node=True), bit for bit, both graphs;
-    and within 1e-9 of esdi simulate's loop."""
+    """separate == single == groups == esdi simulate's compiled loop, bit for bit, both graphs."""
     sc = _sc(path, *sets)
     spec = sc.spec
     pair = spec.node_names
     groups = f'{pair[-1]}+{pair[0]},' + '+'.join(pair[1:-1])       # plant+first, the rest together
     runs = {c: _run_bag(tmp_path, sc, c, c.replace('+', '_').replace(',', '-'))
             for c in ('separate', 'single', groups)}
-    ref = simulate.run_digital(sc, per_node=True)
-    fast = simulate.run_digital(sc)
+    ref = simulate.run_digital(sc)
     base = _values(runs['separate'][1])
     assert set(base) == {t.name for t in spec.step_topics}
     for compose, (res, run) in runs.items():
@@ -146,7 +143,6 @@ def test_compositions_are_bit_identical(tmp_path, path, sets):
             rec = vals[t.name][1]
             rec = rec[:, :ref.data[t.key].shape[1]] if rec.ndim == 2 else rec
             assert np.array_equal(rec, ref.data[t.key]), (compose, t.name)
-            assert np.max(np.abs(rec - fast.data[t.key])) <= 1e-9, (compose, t.name)
         procs = json.loads((res.run_dir / 'run.json').read_text())['processes']
         assert sorted(n for ns in procs.values() for n in ns) == sorted([*spec.node_names, 'recorder'])
         if compose == 'single':

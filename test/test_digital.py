@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-from esdi_ros.core import digital, manifolds, scenario, simulate as sim
+from esdi_ros.core import digital, kernels, manifolds, scenario, simulate as sim
 from esdi_ros.core.errors import ParameterError
 
 from conftest import CONFIG
@@ -33,18 +33,6 @@ def test_plant_step_is_exact_for_a_held_force(mass, damping, h):
     ref = _ivp(lambda t, x: np.r_[x[2:], (f - damping * x[2:]) / mass], np.r_[q0, v0], h)
     np.testing.assert_allclose(q1, ref[:2], rtol=1e-11, atol=1e-13)
     np.testing.assert_allclose(v1, ref[2:], rtol=1e-11, atol=1e-13)
-    assert digital.plant_step(q0, v0, f, mass, damping, h)[0] == pytest.approx(q1, rel=1e-15)
-
-
-def test_plant_step_is_vectorized_over_a_batch():
-    step = digital.PlantStep(1.0, 1.0, 0.005)
-    rng = np.random.default_rng(1)
-    q, v, f = rng.normal(size=(3, 5, 2))
-    qb, vb = step(q, v, f)
-    for i in range(5):
-        qi, vi = step(q[i], v[i], f[i])
-        np.testing.assert_array_equal(qb[i], qi)
-        np.testing.assert_array_equal(vb[i], vi)
 
 
 def test_hold_coefficients_are_continuous_at_the_series_switch():
@@ -62,7 +50,7 @@ def test_highpass_step_is_exact_for_a_held_input(omega_h, h):
     eta0, y = 0.7, 8.0
     decay = digital.highpass_decay(omega_h, h)
     ref = _ivp(lambda t, x: -omega_h * x + omega_h * y, [eta0], h)[0]
-    assert digital.highpass_step(eta0, y, decay) == pytest.approx(ref, rel=1e-12)
+    assert kernels.highpass_step(eta0, y, decay) == pytest.approx(ref, rel=1e-12)
     assert decay == pytest.approx(np.exp(-omega_h * h), rel=1e-15)
 
 
@@ -79,7 +67,7 @@ def test_es_controller_step_is_exact_for_a_held_input(decay_rate, h):
         return np.array([k * x[1], -omega_l * x[1] + omega_l * w, -decay_rate * x[2]])
     ref = _ivp(rhs, [th, xi, a], h)
     np.testing.assert_allclose(ctrl(t, th, xi, a, y_hp), ref, rtol=1e-11, atol=1e-14)
-    assert ctrl.theta(t, th, a) == th + a * np.sin(eps * t)
+    assert ctrl.theta(t, th, a) == pytest.approx(th + a * np.sin(eps * t), rel=1e-15)
 
 
 @pytest.mark.parametrize('h', [0.01, 0.1, 0.5, 3.0])
@@ -121,13 +109,13 @@ def test_force_law_hold_terms_are_the_means_over_the_hold(kind):
     x, w = np.polynomial.legendre.leggauss(64)
     for t in (0.0, 0.37, 5.001):
         s = t + h * (x + 1) / 2
-        ff, nrm = point.terms(s)
-        ff_mean, nrm_mean = (w @ ff) / 2, (w @ nrm) / 2
-        hff, hnrm = held.terms(t)
-        np.testing.assert_allclose(hff, ff_mean, rtol=1e-11, atol=1e-10)
-        np.testing.assert_allclose(hnrm, nrm_mean, rtol=1e-11, atol=1e-13)
+        terms = point.terms_at(s)
+        ff_mean, nrm_mean = (w @ terms[:, :2]) / 2, (w @ terms[:, 2:]) / 2
+        hterms = held.terms(t)
+        np.testing.assert_allclose(hterms[:2], ff_mean, rtol=1e-11, atol=1e-10)
+        np.testing.assert_allclose(hterms[2:], nrm_mean, rtol=1e-11, atol=1e-13)
         # combine() is force()'s second half
-        np.testing.assert_array_equal(held.force(t, 0.3), held.combine(hff, hnrm, 0.3))
+        assert held.force(t, 0.3) == held.combine(hterms, 0.3)
 
 
 @pytest.mark.parametrize('make,match', [

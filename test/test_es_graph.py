@@ -55,21 +55,19 @@ def last_period_mean(x, sc):
 
 
 def assert_equals_simulate(sc, res, got):
-    """Every recorded sample equals esdi simulate's (the offline digital loop), 1e-9.
-
-    Both compute the same float operations in the same order (SisoStep, highpass_step,
-    EsControllerStep); 1e-9 leaves room only for the last bits of sin()."""
+    """Every recorded sample equals esdi simulate's (the offline digital loop) bit for bit:
+    the nodes call the kernels of its compiled loop es_run in its order."""
     ref = sim.run_digital(sc)
     n = sc.steps
     for t, name in (('theta_hat', 'theta_hat'), ('theta', 'theta'), ('amplitude', 'a'), ('signal', 'y'),
                     ('eta', 'eta'), ('signal_hp', 'y_hp')):
         m = min(len(got[t]), n)
-        bad = np.nonzero(~(np.abs(got[t][:m] - ref.data[name][:m]) < 1e-9))[0]
+        bad = np.nonzero(got[t][:m] != ref.data[name][:m])[0]
         assert len(got[t]) == n and not bad.size, \
             f'{t}: {len(got[t])} of {n} samples received, first difference at {bad[:1]}'
-    assert np.max(np.abs(got['state'][:, :2] - ref.x)) < 1e-9 and np.all(got['state'][:, 2] == 0.0)
+    assert np.array_equal(got['state'][:, :2], ref.x) and np.all(got['state'][:, 2] == 0.0)
     assert np.array_equal(got['state_stamp'], [recording.step_stamp_ns(k, sc.h) for k in range(n)])
-    assert np.max(np.abs(np.array(res.summary['final_state']) - ref.final['x'])) < 1e-9
+    assert res.summary['final_state'] == ref.final['x'].tolist()
     return ref
 
 

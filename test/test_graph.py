@@ -41,17 +41,13 @@ def assert_complete(d, sc):
 
 
 def assert_equals_simulate(res, d, sc):
-    """The graph runs the core's functions in the offline simulator's order on the same
-    float64 inputs: bit for bit what run_digital(per_node=True) computes, and within
-    1e-9 m (the issue's bound) of esdi simulate's fast loop, which evaluates the same
-    formulas vectorized and agrees with per_node to ~1e-13 (test_simulate.py)."""
-    ref = simulate.run_digital(sc, per_node=True)
+    """The graph's nodes call the kernels of the offline simulator's compiled loop in its
+    order on the same float64 inputs: bit for bit what esdi simulate computes."""
+    ref = simulate.run_digital(sc)
     for topic, key in (('position', 'q'), ('velocity', 'v'), ('force', 'f'), ('signal', 'y'), ('eta', 'eta'),
                        ('signal_hp', 'y_hp')):
         assert np.array_equal(d[topic], ref.data[key]), topic
     assert res.summary['final_position'] == [float(x) for x in ref.final['q']]
-    fast = simulate.run_digital(sc)
-    assert np.max(np.abs(d['position'] - fast.q)) <= 1e-9
 
 
 def last_period(q, sc):

@@ -137,8 +137,24 @@ def test_batch_over_initial_positions_equals_single_runs():
         np.testing.assert_allclose(res.centre[i], o.centre, atol=BATCH_TOL)
         assert res.radius[i] == pytest.approx(o.radius, abs=BATCH_TOL)
         assert res.distance[i] == pytest.approx(o.distance, abs=BATCH_TOL)
-        np.testing.assert_allclose(res.final_q[i], tr.final['q'], atol=BATCH_TOL)
+        # the same kernels in the same order: the batch's final positions are the single
+        # runs' bit for bit
+        np.testing.assert_array_equal(res.final_q[i], tr.final['q'])
     assert list(res.converged(0.5)) == list(res.distance <= 0.5)
+
+
+@pytest.mark.parametrize('threads', [1, 2, 3])
+def test_batch_result_does_not_depend_on_its_chunks(threads):
+    # 7 trajectories in 1, 2 or 3 chunks (threads), 2.5 slices of BATCH_SLICE samples, the
+    # orbit window starting inside a TERMS_BLOCK: every array equal to the 1-chunk run
+    sc = scenario.load(CONFIG / 'fig4_disk_a05.yaml')
+    q0 = np.random.default_rng(3).uniform(-8, 8, (7, 2))
+    duration = 2.5 * sim.BATCH_SLICE * sc.h
+    one = sim.run_batch(sc, initial_positions=q0, duration=duration, threads=1)
+    res = sim.run_batch(sc, initial_positions=q0, duration=duration, threads=threads)
+    for name in ('centre', 'radius', 'distance', 'final_q'):
+        np.testing.assert_array_equal(getattr(res, name), getattr(one, name))
+    assert res.compute_s > 0 and res.trajectory_steps_per_s == 7 * res.steps / res.compute_s
 
 
 def test_batch_over_scales_equals_single_runs_with_scaled_disks():
@@ -156,7 +172,7 @@ def test_batch_over_scales_equals_single_runs_with_scaled_disks():
 
 def test_batch_rejects_bad_input():
     sc = scenario.load(CONFIG / 'fig4_disk_a1.yaml')
-    with pytest.raises(ParameterError, match='scales must be finite and > 0'):
+    with pytest.raises(ParameterError, match='scales: expected finite numbers > 0'):
         sim.run_batch(sc, scales=[1.0, -1.0], duration=1.0)
     with pytest.raises(ParameterError, match='noise'):
         sim.run_batch(sc.with_overrides(['sensor.noise_std=0.1']), duration=1.0)

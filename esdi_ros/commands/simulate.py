@@ -34,6 +34,18 @@ def add_arguments(p):
     batch.add_argument('--tolerance', type=float, default=0.5,
                        help='batch: a run reaches the global maximum if its centre is this close (m)')
     batch.add_argument('--save', metavar='FILE.npz', help='batch: save the per-run results')
+    batch.add_argument('--png', metavar='FILE', help='batch: draw the basin map (--grid) or the outcome '
+                       'against the dither scale (--scales)')
+    batch.add_argument('--threads', type=int, metavar='N',
+                       help='batch on this machine: threads (default: every CPU)')
+    dask = p.add_argument_group('sweeps on Dask (a batch\'s chunks of trajectories as tasks)')
+    where = dask.add_mutually_exclusive_group()
+    where.add_argument('--workers', type=int, metavar='N',
+                       help='run the sweep on a local Dask cluster of N worker processes (one thread each)')
+    where.add_argument('--scheduler', metavar='ADDRESS',
+                       help='run the sweep on the Dask cluster whose scheduler is at ADDRESS (tcp://HOST:PORT)')
+    dask.add_argument('--chunk', type=int, metavar='B',
+                      help='trajectories per task (default: B / (4 x workers))')
 
 
 def run(args) -> int:
@@ -42,6 +54,9 @@ def run(args) -> int:
         if args.bag:
             raise ParameterError('--bag records one run; it cannot be combined with --grid / --scales')
         return _batch(sc, args)
+    for flag in ('workers', 'scheduler', 'chunk', 'threads', 'png', 'save'):
+        if getattr(args, flag) is not None:
+            raise ParameterError(f'--{flag} belongs to a sweep: give --grid or --scales')
     from ..core import simulate as sim
     if args.continuous:
         tr = sim.run_continuous(sc, method=args.method, rtol=args.rtol, atol=args.rtol * 1e-2)
@@ -55,7 +70,7 @@ def run(args) -> int:
         from ..core import recording
         recording.write_trajectory(args.bag, tr)
     report = {'scenario': sc.source, 'model': tr.kind, 'duration_s': float(tr.t[-1] + sc.h),
-              'steps': len(tr.t)}
+              'steps': len(tr.t), 'compute_s': tr.compute_s}
     if args.bag:
         report['bag'] = args.bag
     report.update(sim.report(tr))
@@ -67,7 +82,8 @@ def run(args) -> int:
 
 
 def _print_report(r):
-    print(f"{r['scenario']}: {r['model']} model, {r['steps']} steps, {r['duration_s']:g} s")
+    print(f"{r['scenario']}: {r['model']} model, {r['steps']} steps, {r['duration_s']:g} s "
+          f"(computed in {r['compute_s']:.3g} s)")
     if 'centre' in r:
         c = r['centre']
         print(f"  orbit centre     ({c[0]:.6g}, {c[1]:.6g}) m  (mean over the last {r['periods']} "
@@ -86,24 +102,47 @@ def _batch(sc, args) -> int:
     from ..core import simulate as sim
     if args.grid and args.scales:
         raise ParameterError('use either --grid or --scales')
+    if args.threads is not None and (args.workers is not None or args.scheduler is not None):
+        raise ParameterError('--threads sets the local batch; a Dask sweep runs one thread per worker')
+    if args.chunk is not None and args.workers is None and args.scheduler is None:
+        raise ParameterError('--chunk sets the tasks of a Dask sweep: give --workers or --scheduler')
     if args.grid:
         x0, x1, y0, y1, n = args.grid
         if n < 1 or n != int(n):
             raise ParameterError(f'--grid N must be a whole number >= 1, got {n:g}')
         xs, ys = np.meshgrid(np.linspace(x0, x1, int(n)), np.linspace(y0, y1, int(n)))
-        res = sim.run_batch(sc, initial_positions=np.c_[xs.ravel(), ys.ravel()], progress=True)
+        kw = {'initial_positions': np.c_[xs.ravel(), ys.ravel()]}
     else:
         s0, s1, n = args.scales
         if n < 1 or n != int(n):
             raise ParameterError(f'--scales N must be a whole number >= 1, got {n:g}')
-        res = sim.run_batch(sc, scales=np.linspace(s0, s1, int(n)), progress=True)
+        kw = {'scales': np.linspace(s0, s1, int(n))}
+    where = {}
+    if args.workers is not None or args.scheduler is not None:
+        from .. import sweeps
+        if args.workers is not None:
+            sweeps.check_workers(args.workers)
+        else:
+            sweeps.check_address(args.scheduler)
+        res = sweeps.run_batch_dask(sc, **kw, workers=args.workers, scheduler=args.scheduler, chunk=args.chunk,
+                                    progress=True)
+        where = {'workers': args.workers} if args.workers is not None else {'scheduler': args.scheduler}
+    else:
+        res = sim.run_batch(sc, **kw, progress=True, threads=args.threads)
+        where = {'threads': args.threads or sim.default_threads()}
     ok = res.converged(args.tolerance)
     summary = {'scenario': sc.source, 'runs': int(ok.size), 'steps': res.steps,
-               'reached_global_maximum': int(ok.sum()), 'tolerance_m': args.tolerance}
+               'reached_global_maximum': int(ok.sum()), 'tolerance_m': args.tolerance,
+               'compute_s': res.compute_s, 'trajectory_steps_per_s': res.trajectory_steps_per_s, **where}
     if args.save:
-        np.savez(args.save, centre=res.centre, radius=res.radius, distance=res.distance,
-                 initial_position=res.initial_position, scale=res.scale, converged=ok)
+        np.savez(args.save, centre=res.centre, radius=res.radius, distance=res.distance, final_q=res.final_q,
+                 initial_position=res.initial_position, scale=res.scale, converged=ok, steps=res.steps,
+                 compute_s=res.compute_s)
         summary['saved'] = args.save
+    if args.png:
+        from ..figures import sweep_figure
+        sweep_figure(sc, res, args.tolerance, args.png)
+        summary['png'] = args.png
     if args.json:
         summary['runs_detail'] = [{'initial_position': res.initial_position[i].tolist(),
                                    'scale': float(res.scale[i]), 'centre': res.centre[i].tolist(),
@@ -112,6 +151,6 @@ def _batch(sc, args) -> int:
         print(json.dumps(summary, indent=2))
     else:
         print(f"{sc.source}: {summary['reached_global_maximum']} of {summary['runs']} runs reached the "
-              f"global maximum (centre within {args.tolerance:g} m) after {res.steps} steps",
-              file=sys.stdout)
+              f"global maximum (centre within {args.tolerance:g} m) after {res.steps} steps; "
+              f"{res.compute_s:.3g} s, {res.trajectory_steps_per_s:.3g} trajectory-steps/s", file=sys.stdout)
     return 0

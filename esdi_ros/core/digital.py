@@ -5,11 +5,13 @@ Sample period h; at t_k = k h:
 1. sensor      y_k = psi(q_k)
 2. highpass    outputs eta_k and y_k - eta_k, then eta_{k+1} = highpass_step(eta_k, y_k)
 3. controller  f_k = ForceLaw.force(t_k, y_k - eta_k)                  (eqs. 21 / 23)
-4. plant       (q_{k+1}, v_{k+1}) = plant_step(q_k, v_k, f_k)          (eq. 20)
+4. plant       (q_{k+1}, v_{k+1}) = PlantStep(q_k, v_k, f_k)           (eq. 20)
 
 The force is held over [t_k, t_k + h) (zero-order hold) and the plant and the
 filters are integrated exactly over the hold, so the only discretization error
-is the hold itself.  Every function is vectorized over leading batch axes.
+is the hold itself.  The updates themselves are the kernels of
+:mod:`esdi_ros.core.kernels`; this module holds the parameters: it validates them,
+computes the coefficients of each exact step once, and packs them for the kernels.
 
 Exact hold of a damped integrator x' = v, v' = -lam v + g (g constant on the step):
 
@@ -22,10 +24,12 @@ is the velocity part with lam = omega_h, g = omega_h y.
 """
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import numpy as np
 
+from . import kernels
 from .errors import ParameterError
 from .manifolds import Manifold
 
@@ -78,32 +82,24 @@ class PlantStep:
         object.__setattr__(self, '_c', (hold.decay, hold.phi1, hold.phi2, 1.0 / self.mass))
 
     @property
-    def coefficients(self):
-        """(e^{-kappa h/m}, phi1, phi2, 1/m) of the exact step (module docstring)."""
+    def coefficients(self) -> tuple:
+        """(e^{-kappa h/m}, phi1, phi2, 1/m) of the exact step (module docstring): the
+        ``pc`` of :func:`esdi_ros.core.kernels.plant_step`."""
         return self._c
 
     def __call__(self, q, v, f):
-        decay, phi1, phi2, inv_m = self._c
-        g = np.multiply(f, inv_m)
-        return q + phi1 * v + phi2 * g, decay * v + phi1 * g
-
-
-def plant_step(q, v, f, mass, damping, h):
-    """One exact step of eq. (20): returns (q_{k+1}, v_{k+1}).  See :class:`PlantStep`."""
-    return PlantStep(mass, damping, h)(q, v, f)
+        """(q_{k+1}, v_{k+1}) as (2,) arrays from q_k, v_k, f_k (each two floats)."""
+        r = kernels.plant_step(float(q[0]), float(q[1]), float(v[0]), float(v[1]),
+                               float(f[0]), float(f[1]), self._c)
+        return np.array(r[:2]), np.array(r[2:])
 
 
 def highpass_decay(omega_h: float, h: float) -> float:
-    """exp(-omega_h h), the one-step decay of the filter eta' = -omega_h eta + omega_h y (eq. 22)."""
+    """exp(-omega_h h), the one-step decay of the filter eta' = -omega_h eta + omega_h y (eq. 22):
+    the ``decay`` of :func:`esdi_ros.core.kernels.highpass_step`."""
     if not (np.isfinite(omega_h) and omega_h > 0):
         raise ParameterError(f'highpass: omega_h must be > 0 rad/s, got {omega_h!r}')
     return Hold(omega_h, h).decay
-
-
-def highpass_step(eta, y, decay):
-    """eta_{k+1} from eta_k and the held input y_k (exact for eq. 22); the filter output
-    at t_k is y_k - eta_k.  ``decay`` is :func:`highpass_decay`."""
-    return decay * eta + (1.0 - decay) * y
 
 
 @dataclass(frozen=True, eq=False)
@@ -122,7 +118,8 @@ class ForceLaw:
     rotated (u(tau(t+h)) - u(tau(t))) eps / h).  The held force then gives the plant the
     same impulse as the continuous dither, which removes the phase lag h/2 of a point
     sample (about 10x smaller deviation from eq. (25) at h = 5 ms, see the tests).
-    ``hold = 0`` samples eq. (21) at t.
+    ``hold = 0`` samples eq. (21) at t.  A digital loop of period h uses hold = 0 or h
+    (:func:`esdi_ros.core.scenario.force_law_of`) and :meth:`sample_terms`.
     """
 
     manifold: Manifold
@@ -149,6 +146,18 @@ class ForceLaw:
         """c T / A(M), the gain of the measurement term (1/m^2 for T in s-units of tau)."""
         return self._gain
 
+    @functools.cached_property
+    def kernel(self) -> tuple:
+        """(lp, kw, cr, ci), float64 arrays: lp = [eps, phase, mu, hold, gain, orientation]
+        and the manifold's coefficients, the arguments of
+        :func:`esdi_ros.core.kernels.dither_terms`."""
+        lp = np.array([self.epsilon, self.phase, self.mu, self.hold, self._gain, self.manifold.orientation])
+        return (lp, *self.manifold.kernel)
+
+    @functools.cached_property
+    def _point_kernel(self) -> tuple:
+        return tuple(tuple(a.tolist()) for a in self.kernel)
+
     def tau(self, t):
         return np.asarray(t, dtype=float) / self.epsilon + self.phase
 
@@ -156,61 +165,42 @@ class ForceLaw:
         """u(t/eps + phase): where the orbit sits relative to its centre, (..., 2) m."""
         return self.manifold.u(self.tau(t))
 
-    def terms(self, t):
-        """(feedforward mu/eps^2 u'', boundary factor |u'| nu) at t, each (..., 2); the
-        means over [t, t + hold) when ``hold`` > 0 (class docstring)."""
-        m, eps, h = self.manifold, self.epsilon, self.hold
-        if np.ndim(t) == 0:
-            return self._terms_at(float(t))
-        tau = self.tau(t)
-        if h == 0:
-            return (self.mu / eps**2) * m.ddu(tau), m.scaled_normal(tau)
-        tau1 = self.tau(np.asarray(t, dtype=float) + h)
-        ff = (self.mu / (eps * h)) * (m.du(tau1) - m.du(tau))
-        d = (eps / h) * (m.u(tau1) - m.u(tau))
-        return ff, m.orientation * np.stack([d[..., 1], -d[..., 0]], axis=-1)
+    def terms(self, t: float) -> tuple:
+        """(ff1, ff2, n1, n2) at one time t (s): the feedforward mu/eps^2 u'' and the boundary
+        factor |u'| nu of eq. (21), or their means over [t, t + hold) when ``hold`` > 0
+        (class docstring): :func:`esdi_ros.core.kernels.dither_terms`, interpreted."""
+        t = float(t)
+        return kernels.dither_terms(*self._point_kernel, t, t + self.hold)
 
-    def _terms_at(self, t: float) -> tuple:
-        """:meth:`terms` at one time t: the same formulas on Python floats
-        (:meth:`Manifold.point <esdi_ros.core.manifolds.Manifold.point>`), each term a
-        (2,) array.  Every caller with one t (the controller node, ``run_digital(per_node=
-        True)``) takes this path, so they compute the same bits."""
-        m, eps, h = self.manifold, self.epsilon, self.hold
-        tau = t / eps + self.phase
-        if h == 0:
-            a1, a2 = m.point(tau, 2)
-            d1, d2 = m.point(tau, 1)
-            o = m.orientation
-            g = self.mu / eps**2
-            return np.array((g * a1, g * a2)), np.array((o * d2, -o * d1))
-        tau1 = (t + h) / eps + self.phase
-        p1, p2 = m.point(tau1, 1)
-        q1, q2 = m.point(tau, 1)
-        g = self.mu / (eps * h)
-        u1, u2 = m.point(tau1, 0)
-        w1, w2 = m.point(tau, 0)
-        r = eps / h
-        d1, d2 = r * (u1 - w1), r * (u2 - w2)
-        o = m.orientation
-        return np.array((g * (p1 - q1), g * (p2 - q2))), np.array((o * d2, -o * d1))
+    def sample_terms(self, k: int, h: float) -> tuple:
+        """:meth:`terms` of sample k of a digital loop with period h (= ``hold`` when
+        hold > 0): over [k h, (k + 1) h), both ends computed from k as every loop kernel
+        does (what the controller node calls per sample)."""
+        return kernels.dither_terms(*self._point_kernel, k * h, (k + 1) * h)
 
-    def force(self, t, y_hp, scale=1.0):
-        """f at time t (s) for the high-passed measurement y_hp = y - eta, (..., 2) in N.
+    def terms_at(self, t):
+        """:meth:`terms` for every t of an array (N,): shape (N, 4)."""
+        t = np.ascontiguousarray(t, dtype=float).ravel()
+        out = np.empty((t.size, 4))
+        kernels.run_points('dither_terms_points', t.size, *self.kernel, t, out)
+        return out
 
-        t is a scalar (shared by a batch) or broadcasts with y_hp.  ``scale`` (broadcasts
-        with y_hp) applies the law to the curve scale*u instead of u (area scale^2 A):
-        f = scale mu/eps^2 u'' + c T/(scale A) y_hp |u'| nu, as for a batch of disk radii.
-        """
-        ff, nrm = self.terms(t)
-        return self.combine(ff, nrm, y_hp, scale)
+    def combine(self, terms: tuple, y_hp: float, scale: float = 1.0) -> tuple:
+        """(f1, f2) from the four dither ``terms`` at t (:meth:`terms`) and y_hp = y - eta:
+        f = scale ff + (c T/A) y_hp / scale nrm (:func:`esdi_ros.core.kernels.force`).
+        ``force(t, y_hp)`` is ``combine(terms(t), y_hp)``: the controller node evaluates
+        the terms when the position's stamp arrives and combines when y_hp does."""
+        return kernels.force(*terms, self._gain, float(y_hp), float(scale))
 
-    def combine(self, ff, nrm, y_hp, scale=1.0):
-        """The force from the two dither terms (ff, nrm) = :meth:`terms` at t:
-        f = scale ff + (c T / A) y_hp / scale nrm.  ``force(t, ...)`` is
-        ``combine(*terms(t), ...)``; a batch run precomputes ``terms`` for many t at once."""
-        y_hp = np.asarray(y_hp, dtype=float)
-        scale = np.asarray(scale, dtype=float)
-        return scale[..., None] * ff + (self._gain * y_hp / scale)[..., None] * nrm
+    def force(self, t, y_hp):
+        """f at time t (s) for the high-passed measurement y_hp = y - eta, in N: (f1, f2)
+        for a scalar t, an (N, 2) array for arrays t and y_hp (N,)."""
+        if np.ndim(t) == 0 and np.ndim(y_hp) == 0:
+            return self.combine(self.terms(t), y_hp)
+        t, y_hp = (np.ascontiguousarray(a, dtype=float).ravel() for a in np.broadcast_arrays(t, y_hp))
+        out = np.empty((t.size, 2))
+        kernels.run_points('forces', t.size, *self.kernel, t, y_hp, out)
+        return out
 
 
 # --- classical extremum seeking (Section 3, eqs. 6, 7, 17) ---------------------------
@@ -245,13 +235,22 @@ class SisoStep:
         """(Phi, Gamma): x_{k+1} = Phi x_k + Gamma theta_k, Phi (2, 2), Gamma (2,)."""
         return self._phi, self._gamma
 
-    def __call__(self, x, theta):
-        return x @ self._phi.T + np.asarray(theta, dtype=float)[..., None] * self._gamma
+    @functools.cached_property
+    def coefficients(self) -> tuple:
+        """(Phi11, Phi12, Phi21, Phi22, Gamma1, Gamma2): the ``sc`` of
+        :func:`esdi_ros.core.kernels.siso_step`."""
+        return (*self._phi.ravel().tolist(), *self._gamma.tolist())
+
+    def __call__(self, x, theta) -> tuple:
+        """x_{k+1} as two floats from x_k (two floats) and the held theta_k."""
+        return kernels.siso_step(float(x[0]), float(x[1]), float(theta), self.coefficients)
 
 
 def siso_output_argument(x):
-    """s = x1 + 3 x2; the output of eq. (17) is y = psi(s) with psi of eq. (18)."""
-    return np.asarray(x) @ SISO_C
+    """s = x1 + 3 x2 for x (..., 2); the output of eq. (17) is y = psi(s) with psi of eq. (18)
+    (:func:`esdi_ros.core.kernels.siso_output`, which is plain arithmetic on arrays too)."""
+    x = np.asarray(x, dtype=float)
+    return kernels.siso_output(x[..., 0], x[..., 1])
 
 
 @dataclass(frozen=True)
@@ -261,7 +260,8 @@ class EsControllerStep:
 
     At t_k the controller outputs theta_k = theta_hat_k + a_k sin(eps t_k) (eq. 6a) and
     holds w_k = (y_k - eta_k) a_k sin(eps t_k) over the step:
-    xi' = -omega_l xi + omega_l w, theta_hat' = k xi.
+    xi' = -omega_l xi + omega_l w, theta_hat' = k xi
+    (:func:`esdi_ros.core.kernels.es_theta`, :func:`~esdi_ros.core.kernels.es_step`).
     """
 
     epsilon: float
@@ -276,21 +276,27 @@ class EsControllerStep:
             if not (np.isfinite(v) and v > 0):
                 raise ParameterError(f'es_controller: {name} must be > 0, got {v!r}')
         hold = Hold(self.omega_l, self.h)
-        object.__setattr__(self, '_c', (hold.decay, hold.phi1, hold.phi2,
+        object.__setattr__(self, '_c', (float(self.epsilon), float(self.omega_l), float(self.k),
+                                        hold.decay, hold.phi1, hold.phi2,
                                         float(np.exp(-self.decay_rate * self.h))))
 
+    @classmethod
+    def from_params(cls, values: dict, h: float) -> 'EsControllerStep':
+        """The step of the es_controller's parameters (``epsilon``, ``omega_l``, ``k``,
+        ``amplitude_decay``: the shrinking amplitude a' = -eps^2 a of Section 3.3)."""
+        eps = values['epsilon']
+        return cls(eps, values['omega_l'], values['k'], h, eps ** 2 if values['amplitude_decay'] else 0.0)
+
     @property
-    def coefficients(self):
-        """(e^{-omega_l h}, phi1, phi2, e^{-decay_rate h}) of the exact step."""
+    def coefficients(self) -> tuple:
+        """(eps, omega_l, k, e^{-omega_l h}, phi1, phi2, e^{-decay_rate h}): the ``ec`` of
+        :func:`esdi_ros.core.kernels.es_step`."""
         return self._c
 
-    def theta(self, t, theta_hat, a):
+    def theta(self, t: float, theta_hat: float, a: float) -> float:
         """theta = theta_hat + a sin(eps t), the plant's set-point at t (eq. 6a)."""
-        return theta_hat + a * np.sin(self.epsilon * t)
+        return kernels.es_theta(float(t), float(theta_hat), float(a), self._c[0])
 
-    def __call__(self, t, theta_hat, xi, a, y_hp):
+    def __call__(self, t, theta_hat, xi, a, y_hp) -> tuple:
         """(theta_hat, xi, a) at t + h from their values at t and y_hp = y - eta at t."""
-        decay, phi1, phi2, a_decay = self._c
-        w = np.asarray(y_hp) * a * np.sin(self.epsilon * t)
-        g = self.omega_l * w
-        return (theta_hat + self.k * (phi1 * xi + phi2 * g), decay * xi + phi1 * g, a * a_decay)
+        return kernels.es_step(float(t), float(theta_hat), float(xi), float(a), float(y_hp), self._c)

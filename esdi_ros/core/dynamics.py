@@ -37,9 +37,10 @@ def source_seeking_rhs(field: Field, law: ForceLaw, mass: float, damping: float,
 
     def rhs(t, x):
         q, v, eta = x[0:2], x[2:4], x[4]
-        y = field.psi(q)
-        f = law.force(t, y - eta)
-        return np.concatenate([v, (f - damping * v) / mass, [omega_h * (y - eta)]])
+        y = field.psi_point(q)
+        f1, f2 = law.force(t, y - eta)
+        return np.array([v[0], v[1], (f1 - damping * v[0]) / mass, (f2 - damping * v[1]) / mass,
+                         omega_h * (y - eta)])
     return rhs
 
 
@@ -75,7 +76,7 @@ def es_rhs(field: Field, epsilon: float, omega_h: float, omega_l: float, k: floa
     def rhs(t, x):
         xs, th, xi, eta, a = x[0:2], x[2], x[3], x[4], x[5]
         dith = a * np.sin(epsilon * t)
-        y = field.psi(np.array([siso_output_argument(xs)]))
+        y = field.psi_point((siso_output_argument(xs),))
         dx = SISO_A @ xs + SISO_B * (th + dith)
         return np.array([dx[0], dx[1], k * xi, -omega_l * xi + omega_l * (y - eta) * dith,
                          omega_h * (y - eta), -amplitude_decay_rate * a])

@@ -1,7 +1,8 @@
 """Signal fields psi with value and gradient, vectorized over points.
 
 A field maps points ``q`` of shape ``(..., dim)`` to ``psi(q)`` of shape ``(...)``
-and ``grad(q)`` of shape ``(..., dim)``.  ``dim`` is 2 for source seeking
+and ``grad(q)`` of shape ``(..., dim)``; the formulas are the kernels
+:func:`esdi_ros.core.kernels.psi` and :func:`~esdi_ros.core.kernels.grad`.  ``dim`` is 2 for source seeking
 (Section 4) and 1 for the steady-state map of the classical loop (Section 3),
 where a point is an array of shape ``(..., 1)``.
 
@@ -10,34 +11,68 @@ file's ``field.type`` and ``field.*`` keys do.
 """
 from __future__ import annotations
 
-import math
+import functools
 from dataclasses import dataclass
 from typing import Callable, ClassVar
 
 import numpy as np
 from numpy.polynomial import polynomial as P
 
+from . import kernels
 from .errors import ParameterError
 
 
 class Field:
-    """Base class: a smooth signal psi on R^dim."""
+    """Base class: a smooth signal psi on R^dim.
+
+    Every field is evaluated by the kernels :func:`esdi_ros.core.kernels.psi` and
+    :func:`~esdi_ros.core.kernels.grad` (the formulas are written there, once);
+    a subclass validates its parameters and packs them, :attr:`kernel`."""
 
     dim: int
     name: ClassVar[str]
 
-    def psi(self, q):
+    @functools.cached_property
+    def kernel(self) -> tuple:
+        """(kind, p): the kernels' field kind and its parameters as a float64 array."""
+        kind, params = self._pack()
+        return kind, np.ascontiguousarray(params, dtype=float)
+
+    @functools.cached_property
+    def _point_kernel(self) -> tuple:
+        kind, p = self.kernel
+        return kind, tuple(p.tolist())
+
+    def _pack(self) -> tuple:
         raise NotImplementedError
+
+    def _points(self, q):
+        """(shape of the points, x1, x2): contiguous coordinates, x2 zeros in 1-D."""
+        q = self._check(q)
+        flat = q.reshape(-1, self.dim)
+        x1 = np.ascontiguousarray(flat[:, 0])
+        x2 = np.ascontiguousarray(flat[:, 1]) if self.dim == 2 else np.zeros_like(x1)
+        return q.shape[:-1], x1, x2
+
+    def psi(self, q):
+        """psi at points q (..., dim), shape (...)."""
+        shape, x1, x2 = self._points(q)
+        out = np.empty(x1.size)
+        kernels.run_points('psi_points', x1.size, *self.kernel, x1, x2, out)
+        return out.reshape(shape)
 
     def grad(self, q):
-        raise NotImplementedError
+        """grad psi at points q (..., dim), shape (..., dim)."""
+        shape, x1, x2 = self._points(q)
+        out = np.empty((x1.size, 2))
+        kernels.run_points('grad_points', x1.size, *self.kernel, x1, x2, out)
+        return out[:, :self.dim].reshape(shape + (self.dim,))
 
     def psi_point(self, q) -> float:
-        """psi at one point q (a sequence of ``dim`` floats) as a Python float.
-
-        The same formula as :meth:`psi` in scalar arithmetic (no numpy call overhead): what
-        a sensor computes per sample.  Agrees with :meth:`psi` to rounding (tested)."""
-        return float(self.psi(np.asarray(q, dtype=float)))
+        """psi at one point q (a sequence of ``dim`` floats) as a Python float: one call
+        of the interpreted kernel, what the sensor node computes per sample."""
+        kind, p = self._point_kernel
+        return kernels.psi(kind, p, float(q[0]), float(q[1]) if self.dim == 2 else 0.0)
 
     def hessian(self, q, step=1e-5):
         """Hessian by central differences of :meth:`grad`, shape ``(..., dim, dim)``."""
@@ -93,26 +128,8 @@ class PaperField2D(Field):
                 f'{self.name}: base must exceed 2*|ripple| so that psi > 0 '
                 f'(got base={self.base}, ripple={self.ripple})')
 
-    def psi(self, q):
-        q = self._check(q)
-        k = self.wavenumber
-        x, y = q[..., 0], q[..., 1]
-        envelope = np.exp(-(x * x + y * y) / self.length**2)
-        return (self.base + self.ripple * (np.cos(k * x) + np.cos(k * y))) * envelope
-
-    def psi_point(self, q) -> float:
-        x, y = float(q[0]), float(q[1])
-        k = self.wavenumber
-        return ((self.base + self.ripple * (math.cos(k * x) + math.cos(k * y)))
-                * math.exp(-(x * x + y * y) / self.length**2))
-
-    def grad(self, q):
-        q = self._check(q)
-        k = self.wavenumber
-        envelope = np.exp(-np.sum(q * q, axis=-1) / self.length**2)
-        amp = self.base + self.ripple * (np.cos(k * q[..., 0]) + np.cos(k * q[..., 1]))
-        g = (-self.ripple * k * np.sin(k * q) - (2.0 / self.length**2) * q * amp[..., None])
-        return g * envelope[..., None]
+    def _pack(self):
+        return kernels.PAPER_EQ36, (self.base, self.ripple, self.wavenumber, self.length)
 
     def global_maximizer(self):
         return np.zeros(2)
@@ -140,21 +157,8 @@ class Polynomial1D(Field):
                 f'leading coefficient (psi must have a global maximum), got {list(c)}')
         object.__setattr__(self, 'coefficients', tuple(float(x) for x in c))
 
-    def psi(self, q):
-        q = self._check(q)
-        return P.polyval(q[..., 0], self.coefficients)
-
-    def grad(self, q):
-        q = self._check(q)
-        return P.polyval(q[..., 0], P.polyder(self.coefficients))[..., None]
-
-    def psi_point(self, q) -> float:
-        x = float(q[0])
-        c = self.coefficients
-        acc = c[-1]                                   # Horner, in the order of P.polyval
-        for cj in c[-2::-1]:
-            acc = cj + acc * x
-        return acc
+    def _pack(self):
+        return kernels.POLYNOMIAL, self.coefficients
 
     def critical_points(self):
         """Real roots of psi' (sorted)."""
@@ -209,19 +213,9 @@ class Gaussians(Field):
     def dim(self):
         return len(self.centres[0])
 
-    def _terms(self, q):
-        q = self._check(q)
-        d = q[..., None, :] - np.asarray(self.centres)           # (..., n, dim)
-        w2 = np.asarray(self.widths) ** 2
-        e = np.asarray(self.amplitudes) * np.exp(-np.sum(d * d, axis=-1) / (2 * w2))
-        return d, w2, e
-
-    def psi(self, q):
-        return self._terms(q)[2].sum(axis=-1)
-
-    def grad(self, q):
-        d, w2, e = self._terms(q)
-        return -np.sum((e / w2)[..., None] * d, axis=-2)
+    def _pack(self):
+        n = len(self.amplitudes)
+        return kernels.GAUSSIANS, (n, self.dim, *self.amplitudes, *np.ravel(self.centres), *self.widths)
 
     def global_maximizer(self):
         from scipy.optimize import minimize

@@ -8,7 +8,8 @@ complex Fourier series
     u1(tau) + i u2(tau) = sum_k c_k exp(i k tau),     k in `wavenumbers`, k != 0,
 
 so that u, its derivatives and its zero-mean antiderivative U are exact:
-d^n/dtau^n multiplies c_k by (i k)^n and U has the coefficients c_k / (i k).
+d^n/dtau^n multiplies c_k by (i k)^n and U has the coefficients c_k / (i k).  The sums
+are the kernel :func:`esdi_ros.core.kernels.series_point` (:attr:`Manifold.kernel`).
 A parametrization that is not zero-mean (a constant term c_0) is shifted so
 that it is: c_0 is dropped (and kept, for information only, as
 :attr:`Manifold.offset`).  From then on M is the region enclosed by the shifted,
@@ -22,12 +23,12 @@ without a division (the factor that eq. 21 needs).
 """
 from __future__ import annotations
 
-import cmath
 import functools
 from dataclasses import dataclass
 
 import numpy as np
 
+from . import kernels
 from .errors import ManifoldError
 
 TWO_PI = 2.0 * np.pi
@@ -49,15 +50,25 @@ class Manifold:
     period: float = TWO_PI
 
     # -- evaluation (tau: array of any shape; result (..., 2)) -----------------
+    @functools.cached_property
+    def kernel(self) -> tuple:
+        """(kw, cr, ci) of :func:`esdi_ros.core.kernels.series_point`: the wavenumbers and the
+        real and imaginary parts of c_k (i k)^n for n = -1, 0, 1, 2 (flat, row n + 1)."""
+        ik = 1j * self.wavenumbers
+        rows = np.concatenate([self.coefficients / ik] + [self.coefficients * ik**n for n in (0, 1, 2)])
+        return (np.ascontiguousarray(self.wavenumbers, dtype=float), np.ascontiguousarray(rows.real),
+                np.ascontiguousarray(rows.imag))
+
+    @functools.cached_property
+    def _point_kernel(self) -> tuple:
+        return tuple(tuple(a.tolist()) for a in self.kernel)
+
     def _series(self, tau, order):
         tau = np.asarray(tau, dtype=float)
-        c = self.coefficients
-        if order > 0:
-            c = c * (1j * self.wavenumbers) ** order
-        elif order < 0:
-            c = c / (1j * self.wavenumbers) ** (-order)
-        z = np.exp(1j * tau[..., None] * self.wavenumbers) @ c
-        return np.stack([z.real, z.imag], axis=-1)
+        flat = np.ascontiguousarray(tau.ravel())
+        out = np.empty((flat.size, 2))
+        kernels.run_points('series_points', flat.size, *self.kernel, order + 1, flat, out)
+        return out.reshape(tau.shape + (2,))
 
     def u(self, tau):
         """u(tau), the point of dM at parameter tau, shape (..., 2), metres."""
@@ -89,21 +100,10 @@ class Manifold:
         n = self.scaled_normal(tau)
         return n / np.linalg.norm(n, axis=-1, keepdims=True)
 
-    # -- evaluation at one tau (Python floats: the nodes, one sample at a time) -------
-    @functools.cached_property
-    def _terms(self):
-        """[(k, c_k)] as Python numbers, for :meth:`point`."""
-        return [(int(k), complex(c)) for k, c in zip(self.wavenumbers, self.coefficients)]
-
     def point(self, tau: float, order: int = 0) -> tuple:
-        """The ``order``-th derivative of u at one parameter tau (order -1: U), as a
-        pair of floats: the same series as :meth:`u` / :meth:`du` / :meth:`ddu` / :meth:`U`
-        summed with ``cmath`` instead of numpy arrays (about 20x cheaper for one point;
-        equal to them to rounding, ~1e-16 relative)."""
-        z = 0j
-        for k, c in self._terms:
-            z += c * (1j * k) ** order * cmath.exp(1j * k * tau)
-        return z.real, z.imag
+        """The ``order``-th derivative of u at one parameter tau (order -1: U), as a pair
+        of floats: one call of the interpreted kernel (what a node computes per sample)."""
+        return kernels.series_point(*self._point_kernel, order + 1, float(tau))
 
     # -- geometry ------------------------------------------------------------------
     @functools.cached_property

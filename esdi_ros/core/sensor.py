@@ -20,4 +20,11 @@ class SensorNoise:
         return cls(values.get('noise_std', 0.0), values.get('noise_seed', 0))
 
     def sample(self) -> float:
+        """The next draw (a node calls this once per sample)."""
         return float(self._rng.normal(0.0, self.std)) if self.std > 0 else 0.0
+
+    def draws(self, n: int) -> np.ndarray:
+        """The next n draws at once, the same numbers as n calls of :meth:`sample`
+        (numpy's Generator.normal draws one value per element in order; tested); an
+        empty array for std = 0 (the loop kernels then add nothing)."""
+        return self._rng.normal(0.0, self.std, int(n)) if self.std > 0 else np.empty(0)

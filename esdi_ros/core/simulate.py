@@ -13,12 +13,14 @@ the last step.  :meth:`Trajectory.orbit` summarizes the end of a source-seeking 
 """
 from __future__ import annotations
 
+import os
+import time
 from dataclasses import dataclass, field as dc_field, replace
 
 import numpy as np
 from scipy.integrate import solve_ivp
 
-from . import digital, dynamics, graphs
+from . import digital, dynamics, graphs, kernels
 from .errors import ParameterError
 from .scenario import Scenario
 from .sensor import SensorNoise
@@ -85,6 +87,7 @@ class Trajectory:
     scenario: Scenario
     kind: str = 'digital'
     final: dict = dc_field(default_factory=dict)
+    compute_s: float = 0.0      # seconds of the simulation alone (no import, compilation or I/O)
 
     def __getattr__(self, name):
         try:
@@ -150,65 +153,39 @@ def es_report(tr: 'Trajectory') -> dict:
 
 
 def run_ss_digital(sc: Scenario, duration: float | None = None, per_node: bool = False) -> Trajectory:
-    """The source-seeking graph's digital loop (module docstring of :mod:`esdi_ros.core.digital`).
+    """The source-seeking graph's digital loop (module docstring of :mod:`esdi_ros.core.digital`):
+    the loop kernel :func:`esdi_ros.core.kernels.ss_run`, compiled (:mod:`~esdi_ros.core.compiled`).
 
-    ``per_node=True`` calls each node's step function once per sample, exactly as the
-    graph does.  The default computes the same steps faster: the known functions of time
-    (``ForceLaw.terms``, the dither of eq. 21) are evaluated for all t_k in one vectorized
-    call, psi by ``Field.psi_point`` and the plant / filter steps with the coefficients of
-    ``PlantStep`` and ``highpass_decay`` in scalar arithmetic.  Both agree to rounding
-    (~1e-13 m; test_simulate.py checks 1e-12)."""
-    n, t, field, law, plant, decay, noise, q, v, eta = _digital_setup(sc, duration)
-    if not per_node:
-        return _run_digital_fast(sc, t, field, law, plant, decay, noise, q, v, eta)
-    Q, V, F = np.empty((n, 2)), np.empty((n, 2)), np.empty((n, 2))
-    Y, E = np.empty(n), np.empty(n)
-    for k in range(n):
-        y = float(field.psi(q)) + noise.sample()
-        f = law.force(t[k], y - eta)
-        Q[k], V[k], Y[k], E[k], F[k] = q, v, y, eta, f
-        q, v = plant(q, v, f)
-        eta = digital.highpass_step(eta, y, decay)
-    return Trajectory(t, {'q': Q, 'v': V, 'y': Y, 'eta': E, 'y_hp': Y - E, 'f': F}, sc, 'digital',
-                      {'q': q, 'v': v, 'eta': eta})
-
-
-def _digital_setup(sc: Scenario, duration):
+    ``per_node=True`` runs the same loop interpreted, calling the step kernels one by one
+    from Python as the nodes do (about 100x slower); both compute the same bits (tested)."""
     n = _steps(sc, duration)
     hp, p0 = sc.node('highpass'), sc.node('plant')
-    return (n, np.arange(n) * sc.h, sc.field(), sc.force_law(), sc.plant_step(),
-            digital.highpass_decay(hp['omega_h'], sc.h), SensorNoise.from_params(sc.node('sensor')),
-            np.array(p0['initial_position'], dtype=float), np.array(p0['initial_velocity'], dtype=float),
-            float(hp['eta0']))
+    kind, fp = sc.field().kernel
+    state = np.array([*p0['initial_position'], *p0['initial_velocity'], hp['eta0']], dtype=float)
+    args = (sc.h, state, np.array(sc.plant_step().coefficients), digital.highpass_decay(hp['omega_h'], sc.h),
+            kind, fp, *sc.force_law().kernel, SensorNoise.from_params(sc.node('sensor')).draws(n))
+    out = np.empty((n, 8))
+    seconds = _run_loop('ss_run', args, out, per_node)
+    q, v, y, eta, f = out[:, 0:2], out[:, 2:4], out[:, 4], out[:, 5], out[:, 6:8]
+    return Trajectory(np.arange(n) * sc.h, {'q': q, 'v': v, 'y': y, 'eta': eta, 'y_hp': y - eta, 'f': f},
+                      sc, 'digital', {'q': state[0:2], 'v': state[2:4], 'eta': float(state[4])}, seconds)
 
 
-def _run_digital_fast(sc, t, field, law, plant, decay, noise, q, v, eta) -> Trajectory:
-    n = len(t)
-    noisy = noise.std > 0
-    q1, q2 = (float(x) for x in q)
-    v1, v2 = (float(x) for x in v)
-    ff, nrm = law.terms(t)                       # (n, 2) each: f_k = ff_k + gain y_hp,k nrm_k
-    ff1, ff2, n1, n2 = (a.tolist() for a in (ff[:, 0], ff[:, 1], nrm[:, 0], nrm[:, 1]))
-    gain = law.gain
-    pdecay, phi1, phi2, inv_m = plant.coefficients
-    psi = field.psi_point
-    Q1, Q2, V1, V2, Y, E, F1, F2 = ([0.0] * n for _ in range(8))
-    for k in range(n):
-        y = psi((q1, q2))
-        if noisy:
-            y += noise.sample()
-        g = gain * (y - eta)
-        f1 = ff1[k] + g * n1[k]
-        f2 = ff2[k] + g * n2[k]
-        Q1[k], Q2[k], V1[k], V2[k], Y[k], E[k], F1[k], F2[k] = q1, q2, v1, v2, y, eta, f1, f2
-        g1, g2 = f1 * inv_m, f2 * inv_m
-        q1, q2 = q1 + phi1 * v1 + phi2 * g1, q2 + phi1 * v2 + phi2 * g2
-        v1, v2 = pdecay * v1 + phi1 * g1, pdecay * v2 + phi1 * g2
-        eta = decay * eta + (1.0 - decay) * y    # digital.highpass_step
-    Y, E = np.array(Y), np.array(E)
-    return Trajectory(t, {'q': np.c_[Q1, Q2], 'v': np.c_[V1, V2], 'y': Y, 'eta': E, 'y_hp': Y - E,
-                          'f': np.c_[F1, F2]}, sc, 'digital',
-                      {'q': np.array([q1, q2]), 'v': np.array([v1, v2]), 'eta': eta})
+def _run_loop(name: str, args: tuple, out: np.ndarray, per_node: bool) -> float:
+    """Run the loop kernel ``name`` (compiled, or interpreted with ``per_node``) on
+    ``args`` and ``out``; the state array args[1] is updated in place.  Returns the
+    seconds of the loop alone (no import, no compilation)."""
+    if per_node:
+        state, py = args[1], [a.tolist() if isinstance(a, np.ndarray) else a for a in args]
+        t0 = time.perf_counter()
+        getattr(kernels, name)(*py, out)
+        seconds = time.perf_counter() - t0
+        state[:] = py[1]
+        return seconds
+    from . import compiled
+    t0 = time.perf_counter()
+    getattr(compiled, name)(*args, out)
+    return time.perf_counter() - t0
 
 
 def _source_seeking_setup(sc):
@@ -233,7 +210,8 @@ def run_ss_continuous(sc: Scenario, duration: float | None = None, method: str =
     y = sc.field().psi(x[:, 0:2])
     return Trajectory(t[:n], {'q': x[:n, 0:2], 'v': x[:n, 2:4], 'eta': x[:n, 4], 'y': y[:n],
                               'y_hp': y[:n] - x[:n, 4], 'f': law.force(t[:n], y[:n] - x[:n, 4])},
-                      sc, f'continuous ({method})', {'q': x[n, 0:2], 'v': x[n, 2:4], 'eta': x[n, 4]})
+                      sc, f'continuous ({method})', {'q': x[n, 0:2], 'v': x[n, 2:4], 'eta': x[n, 4]},
+                      sol.compute_s)
 
 
 def run_ss_averaged(sc: Scenario, duration: float | None = None, rtol: float = 1e-8,
@@ -257,12 +235,15 @@ def run_ss_averaged(sc: Scenario, duration: float | None = None, rtol: float = 1
     sol = _solve(rhs, t, x0, 'RK45', rtol, atol)
     x = sol.y.T
     return Trajectory(t[:n], {'q': x[:n, 0:2], 'v': x[:n, 2:4], 'eta': x[:n, 4]}, sc, 'averaged',
-                      {'q': x[n, 0:2], 'v': x[n, 2:4], 'eta': x[n, 4]})
+                      {'q': x[n, 0:2], 'v': x[n, 2:4], 'eta': x[n, 4]}, sol.compute_s)
 
 
 def _solve(rhs, t, x0, method, rtol, atol, max_step=np.inf):
+    """solve_ivp on t with t_eval = t; the result carries ``compute_s``, its seconds."""
+    t0 = time.perf_counter()
     sol = solve_ivp(rhs, (t[0], t[-1]), x0, method=method, t_eval=t, rtol=rtol, atol=atol,
                     max_step=max_step)
+    sol.compute_s = time.perf_counter() - t0
     if not sol.success:
         raise RuntimeError(f'solve_ivp ({method}) failed: {sol.message}')
     return sol
@@ -270,7 +251,8 @@ def _solve(rhs, t, x0, method, rtol, atol, max_step=np.inf):
 
 @dataclass(frozen=True)
 class BatchResult:
-    """End-of-run summary of a batch: per trajectory (B,) arrays; see :class:`Orbit`."""
+    """End-of-run summary of a batch: per trajectory (B,) arrays; see :class:`Orbit`.
+    ``compute_s``: seconds of the loop alone; ``trajectory_steps_per_s`` = B steps / compute_s."""
 
     centre: np.ndarray       # (B, 2)
     radius: np.ndarray       # (B,)
@@ -279,156 +261,211 @@ class BatchResult:
     scale: np.ndarray
     final_q: np.ndarray
     steps: int
+    compute_s: float = 0.0
 
     def converged(self, tol: float):
         return self.distance <= tol
 
+    @property
+    def trajectory_steps_per_s(self) -> float:
+        return self.scale.size * self.steps / self.compute_s if self.compute_s > 0 else float('nan')
 
-def run_batch(sc: Scenario, initial_positions=None, scales=None, duration: float | None = None,
-              periods: int = ORBIT_PERIODS, progress: bool = False) -> BatchResult:
-    """The digital loop for B trajectories at once (numpy over the batch axis).
 
-    ``initial_positions`` (B, 2) and/or ``scales`` (B,), which multiply the dither curve
-    u (for a disk: radii scale * a).  Only the orbit statistics over the final window are
-    kept (running sums of q and |q|^2), so memory is O(B)."""
+#: samples per call of the batch kernel between progress updates (and per Dask-free time slice)
+BATCH_SLICE = 4000
+#: samples whose dither terms the batch kernel computes at once (a (T, 4) buffer per chunk)
+TERMS_BLOCK = 1024
+
+
+@dataclass(frozen=True, eq=False)
+class BatchProblem:
+    """Everything a batch needs, as numbers (picklable: Dask ships it to its workers):
+    the kernels' packed parameters, the B initial positions and dither scales, the
+    number of samples and the first sample of the orbit window (:func:`orbit_window`)."""
+
+    steps: int
+    h: float
+    start: int
+    q0: np.ndarray             # (B, 2)
+    scale: np.ndarray          # (B,)
+    v0: np.ndarray             # (2,)
+    eta0: float
+    pc: np.ndarray
+    hp_decay: float
+    field: tuple               # (kind, p)
+    law: tuple                 # (lp, kw, cr, ci)
+    maximizer: np.ndarray
+
+    @property
+    def size(self) -> int:
+        return self.scale.size
+
+    def subset(self, lo: int, hi: int) -> 'BatchProblem':
+        """The problem of trajectories lo .. hi-1 only (a Dask task's chunk)."""
+        return replace(self, q0=self.q0[lo:hi].copy(), scale=self.scale[lo:hi].copy())
+
+    def initial_state(self, lo: int = 0, hi: int | None = None) -> 'BatchState':
+        """The state of trajectories lo .. hi-1 before sample 0."""
+        q0 = self.q0[lo:hi]
+        x = np.empty((q0.shape[0], 5))
+        x[:, 0:2], x[:, 2:4], x[:, 4] = q0, self.v0, self.eta0
+        return BatchState(x, np.zeros((q0.shape[0], 2)), np.zeros(q0.shape[0]), lo)
+
+    def advance(self, st: 'BatchState', k0: int, k1: int) -> None:
+        """Samples k0 .. k1-1 of the trajectories in ``st`` (in place; releases the GIL):
+        :func:`esdi_ros.core.kernels.ss_batch`, compiled."""
+        from . import compiled
+        hi = st.lo + st.x.shape[0]
+        compiled.ss_batch(k0, k1, self.h, self.start, st.x, self.scale[st.lo:hi], self.pc, st.acc, st.acc2,
+                          self.hp_decay, *self.field, *self.law, st.terms)
+
+    def solve(self, lo: int, hi: int) -> 'BatchState':
+        """Trajectories lo .. hi-1 over all samples, in this thread (a Dask task)."""
+        st = self.initial_state(lo, hi)
+        self.advance(st, 0, self.steps)
+        return st
+
+    def result(self, states, compute_s: float) -> BatchResult:
+        """The :class:`BatchResult` of chunk states that cover 0 .. B-1 in order."""
+        x = np.concatenate([st.x for st in states])
+        acc = np.concatenate([st.acc for st in states])
+        acc2 = np.concatenate([st.acc2 for st in states])
+        m = self.steps - self.start
+        centre = acc / m
+        radius = np.sqrt(np.maximum(acc2 / m - np.einsum('bi,bi->b', centre, centre), 0.0))
+        dist = np.linalg.norm(centre - self.maximizer, axis=-1)
+        return BatchResult(centre, radius, dist, self.q0, self.scale, x[:, 0:2].copy(), self.steps, compute_s)
+
+
+@dataclass(eq=False)
+class BatchState:
+    """Trajectories lo .. lo+len(x)-1 of a batch: x (b, 5) = [q1, q2, v1, v2, eta] and the
+    orbit sums acc (b, 2) of q and acc2 (b,) of |q|^2 over the samples k >= start."""
+
+    x: np.ndarray
+    acc: np.ndarray
+    acc2: np.ndarray
+    lo: int
+
+    def __post_init__(self):
+        self.terms = np.empty((TERMS_BLOCK, 4))
+
+    def __getstate__(self):                     # the terms buffer is scratch space
+        return {k: v for k, v in self.__dict__.items() if k != 'terms'}
+
+    def __setstate__(self, d):
+        self.__dict__.update(d)
+        self.terms = np.empty((TERMS_BLOCK, 4))
+
+
+def batch_problem(sc: Scenario, initial_positions=None, scales=None, duration: float | None = None,
+                  periods: int = ORBIT_PERIODS) -> BatchProblem:
+    """The :class:`BatchProblem` of a scenario: ``initial_positions`` (B, 2) and/or
+    ``scales`` (B,), which multiply the dither curve u (for a disk: radii scale * a);
+    either defaults to the scenario's (one start, scale 1)."""
     if not sc.spec.has('batch'):
         have = [g.name for g in graphs.GRAPHS.values() if g.has('batch')]
         raise ParameterError(f'batch runs are implemented for the {", ".join(have)} graph, not {sc.graph}')
     n = _steps(sc, duration)
-    h = sc.h
     p0, hp, _ = _source_seeking_setup(sc)
     q0 = np.asarray(p0['initial_position'] if initial_positions is None else initial_positions, float)
     s = np.asarray(1.0 if scales is None else scales, float)
+    if q0.shape[-1:] != (2,) or q0.ndim > 2:
+        raise ParameterError(f'initial_positions = array of shape {q0.shape}: expected (B, 2)',
+                             'initial_positions')
+    if s.ndim > 1 or np.any(~np.isfinite(s)) or np.any(s <= 0):
+        raise ParameterError('scales: expected finite numbers > 0', 'scales')
     q0, s = np.broadcast_arrays(np.atleast_2d(q0), np.atleast_1d(s)[:, None])
-    s = s[:, 0].copy()
-    q = q0.copy()
-    if q.shape[-1] != 2:
-        raise ParameterError(f'initial_positions must have shape (B, 2), got {q0.shape}')
-    if np.any(~np.isfinite(s)) or np.any(s <= 0):
-        raise ParameterError('scales must be finite and > 0')
-    b = q.shape[0]
-    v = np.broadcast_to(np.asarray(p0['initial_velocity'], float), q.shape).copy()
-    eta = np.full(b, float(hp['eta0']))
-    field, law, plant = sc.field(), sc.force_law(), sc.plant_step()
-    decay = digital.highpass_decay(hp['omega_h'], h)
     if sc.node('sensor')['noise_std'] > 0:
         raise ParameterError('batch runs have no measurement noise: set sensor.noise_std=0.0')
-    start, _ = orbit_window(n, h, sc.dither_period(), periods)
-    acc, acc2 = np.zeros((b, 2)), np.zeros(b)
+    start, _ = orbit_window(n, sc.h, sc.dither_period(), periods)
+    return BatchProblem(n, sc.h, start, np.ascontiguousarray(q0), np.ascontiguousarray(s[:, 0]),
+                        np.asarray(p0['initial_velocity'], float), float(hp['eta0']),
+                        np.array(sc.plant_step().coefficients), digital.highpass_decay(hp['omega_h'], sc.h),
+                        sc.field().kernel, sc.force_law().kernel, np.asarray(sc.field().global_maximizer(), float))
+
+
+def default_threads() -> int:
+    """The CPUs this process may run on."""
+    return len(os.sched_getaffinity(0))
+
+
+def chunk_bounds(b: int, chunks: int) -> list:
+    """[(lo, hi)]: b trajectories in ``chunks`` contiguous chunks of nearly equal size."""
+    edges = np.linspace(0, b, min(chunks, b) + 1).round().astype(int)
+    return [(int(lo), int(hi)) for lo, hi in zip(edges[:-1], edges[1:])]
+
+
+def run_batch(sc: Scenario, initial_positions=None, scales=None, duration: float | None = None,
+              periods: int = ORBIT_PERIODS, progress: bool = False, threads: int | None = None) -> BatchResult:
+    """The digital loop for B trajectories at once (:func:`batch_problem`).
+
+    The compiled kernel :func:`esdi_ros.core.kernels.ss_batch` runs ``threads`` (default:
+    every CPU) contiguous chunks of trajectories in parallel threads, :data:`BATCH_SLICE`
+    samples at a time (a progress bar counts them).  Each trajectory does the arithmetic
+    of :func:`run_ss_digital`, whatever its chunk: the result does not depend on
+    ``threads`` (bit for bit, tested).  Only the orbit sums over the final window are
+    kept, so memory is O(B).  For Dask, :func:`esdi_ros.sweeps.run_batch_dask`."""
+    from concurrent.futures import ThreadPoolExecutor
+    from . import compiled                               # compile (or load) before the clock starts
+    del compiled
+    problem = batch_problem(sc, initial_positions, scales, duration, periods)
+    threads = default_threads() if threads is None else int(threads)
+    if threads < 1:
+        raise ParameterError(f'threads = {threads}: expected a whole number >= 1', 'threads')
+    states = [problem.initial_state(lo, hi) for lo, hi in chunk_bounds(problem.size, threads)]
     bar = None
     if progress:
         from tqdm import tqdm
-        bar = tqdm(total=n, unit='step', desc=f'batch of {b}', mininterval=0.5)
-    ones = bool(np.all(s == 1.0))
-    chunk = 2048                    # the dither terms for `chunk` samples at once (same values)
-    for k in range(n):
-        j = k % chunk
-        if j == 0:
-            ff, nrm = law.terms(np.arange(k, min(n, k + chunk)) * h)
-        if k >= start:
-            acc += q
-            acc2 += q[:, 0] * q[:, 0] + q[:, 1] * q[:, 1]
-        y = field.psi(q)
-        f = law.combine(ff[j], nrm[j], y - eta, 1.0 if ones else s)
-        q, v = plant(q, v, f)
-        eta = decay * eta + (1.0 - decay) * y
-        if bar is not None and (k % 1000 == 999 or k == n - 1):
-            bar.update(k + 1 - bar.n)
+        bar = tqdm(total=problem.steps, unit='step', desc=f'batch of {problem.size}', mininterval=0.5)
+    t0 = time.perf_counter()
+    with ThreadPoolExecutor(len(states)) as pool:
+        for k0 in range(0, problem.steps, BATCH_SLICE):
+            k1 = min(problem.steps, k0 + BATCH_SLICE)
+            for fut in [pool.submit(problem.advance, st, k0, k1) for st in states]:
+                fut.result()
+            if bar is not None:
+                bar.update(k1 - k0)
+    seconds = time.perf_counter() - t0
     if bar is not None:
         bar.close()
-    m = n - start
-    centre = acc / m
-    radius = np.sqrt(np.maximum(acc2 / m - np.einsum('bi,bi->b', centre, centre), 0.0))
-    dist = np.linalg.norm(centre - field.global_maximizer(), axis=-1)
-    return BatchResult(centre, radius, dist, q0, s, q, n)
+    return problem.result(states, seconds)
 
 
 # --- classical extremum seeking (Section 3) -----------------------------------------
 
 def _es_setup(sc):
     p0, hp, c = sc.node('siso_plant'), sc.node('highpass'), sc.node('es_controller')
-    decay_rate = c['epsilon'] ** 2 if c['amplitude_decay'] else 0.0
-    return p0, hp, c, decay_rate
+    return p0, hp, c, digital.EsControllerStep.from_params(c, sc.h)
 
 
 def run_es_digital(sc: Scenario, duration: float | None = None, per_node: bool = False) -> Trajectory:
-    """The classical loop's digital version: siso_plant, highpass, es_controller nodes.
-
-    ``per_node`` as in :func:`run_digital`: True calls the node step functions once per
-    sample; the default does the same arithmetic in scalar form with sin(eps t_k)
-    precomputed (agrees to rounding, tested)."""
-    if not per_node:
-        return _run_es_digital_fast(sc, duration)
+    """The classical loop's digital version (siso_plant, highpass, es_controller nodes):
+    the loop kernel :func:`esdi_ros.core.kernels.es_run`; ``per_node`` as in
+    :func:`run_ss_digital` (the same loop interpreted, the same bits)."""
     n = _steps(sc, duration)
-    h = sc.h
-    p0, hp, c, decay_rate = _es_setup(sc)
-    field = sc.field()
-    plant = digital.SisoStep(h)
-    ctrl = digital.EsControllerStep(c['epsilon'], c['omega_l'], c['k'], h, decay_rate)
-    decay = digital.highpass_decay(hp['omega_h'], h)
-    x = np.array(p0['initial_state'], float)
-    th, xi, a, eta = float(c['theta_hat0']), float(c['xi0']), float(c['amplitude']), float(hp['eta0'])
-    t = np.arange(n) * h
-    out = {name: np.empty(n) for name in ('y', 'eta', 'theta', 'theta_hat', 'xi', 'a')}
-    X = np.empty((n, 2))
-    for k in range(n):
-        y = float(field.psi(np.array([siso_s(x)])))
-        theta = ctrl.theta(t[k], th, a)
-        X[k] = x
-        for name, val in (('y', y), ('eta', eta), ('theta', theta), ('theta_hat', th), ('xi', xi), ('a', a)):
-            out[name][k] = val
-        th, xi, a = ctrl(t[k], th, xi, a, y - eta)
-        x = plant(x, theta)
-        eta = digital.highpass_step(eta, y, decay)
-    out['x'] = X
-    out['y_hp'] = out['y'] - out['eta']
-    return Trajectory(t, out, sc, 'digital', {'x': x, 'theta_hat': th, 'xi': xi, 'a': a, 'eta': eta})
-
-
-def _run_es_digital_fast(sc: Scenario, duration) -> Trajectory:
-    n = _steps(sc, duration)
-    h = sc.h
-    p0, hp, c, decay_rate = _es_setup(sc)
-    psi = sc.field().psi_point
-    (p11, p12), (p21, p22) = digital.SisoStep(h).matrices[0].tolist()
-    g1, g2 = digital.SisoStep(h).matrices[1].tolist()
-    ctrl = digital.EsControllerStep(c['epsilon'], c['omega_l'], c['k'], h, decay_rate)
-    xdecay, phi1, phi2, a_decay = ctrl.coefficients
-    kgain, omega_l = ctrl.k, ctrl.omega_l
-    c1, c2 = digital.SISO_C.tolist()
-    decay = digital.highpass_decay(hp['omega_h'], h)
-    x1, x2 = (float(v) for v in p0['initial_state'])
-    th, xi, a, eta = float(c['theta_hat0']), float(c['xi0']), float(c['amplitude']), float(hp['eta0'])
-    t = np.arange(n) * h
-    sines = np.sin(ctrl.epsilon * t).tolist()
-    cols = {name: [0.0] * n for name in ('x1', 'x2', 'y', 'eta', 'theta', 'theta_hat', 'xi', 'a')}
-    X1, X2, Yl, El, TH, THH, XI, A = cols.values()
-    for k in range(n):
-        sk = sines[k]
-        y = psi((x1 * c1 + x2 * c2,))
-        theta = th + a * sk
-        X1[k], X2[k], Yl[k], El[k], TH[k], THH[k], XI[k], A[k] = x1, x2, y, eta, theta, th, xi, a
-        w = omega_l * ((y - eta) * a * sk)                       # EsControllerStep
-        th, xi, a = th + kgain * (phi1 * xi + phi2 * w), xdecay * xi + phi1 * w, a * a_decay
-        x1, x2 = x1 * p11 + x2 * p12 + theta * g1, x1 * p21 + x2 * p22 + theta * g2   # SisoStep
-        eta = decay * eta + (1.0 - decay) * y                    # highpass_step
-    out = {name: np.array(v) for name, v in cols.items() if name not in ('x1', 'x2')}
-    out['x'] = np.c_[X1, X2]
-    out['y_hp'] = out['y'] - out['eta']
-    return Trajectory(t, out, sc, 'digital', {'x': np.array([x1, x2]), 'theta_hat': th, 'xi': xi,
-                                              'a': a, 'eta': eta})
-
-
-def siso_s(x):
-    return float(digital.siso_output_argument(x))
+    p0, hp, c, ctrl = _es_setup(sc)
+    kind, fp = sc.field().kernel
+    state = np.array([*p0['initial_state'], c['theta_hat0'], c['xi0'], c['amplitude'], hp['eta0']], dtype=float)
+    args = (sc.h, state, np.array(digital.SisoStep(sc.h).coefficients), np.array(ctrl.coefficients),
+            digital.highpass_decay(hp['omega_h'], sc.h), kind, fp)
+    out = np.empty((n, 8))
+    seconds = _run_loop('es_run', args, out, per_node)
+    data = {name: out[:, j] for j, name in enumerate(('x1', 'x2', 'y', 'eta', 'theta', 'theta_hat', 'xi', 'a'))}
+    data['x'] = out[:, 0:2]
+    del data['x1'], data['x2']
+    data['y_hp'] = data['y'] - data['eta']
+    x1, x2, th, xi, a, eta = state.tolist()
+    return Trajectory(np.arange(n) * sc.h, data, sc, 'digital',
+                      {'x': state[0:2].copy(), 'theta_hat': th, 'xi': xi, 'a': a, 'eta': eta}, seconds)
 
 
 def run_es_continuous(sc, duration=None, method='RK45', rtol=1e-8, atol=1e-10) -> Trajectory:
     n = _steps(sc, duration)
     h = sc.h
-    p0, hp, c, decay_rate = _es_setup(sc)
+    p0, hp, c, ctrl = _es_setup(sc)
     field = sc.field()
-    rhs = dynamics.es_rhs(field, c['epsilon'], hp['omega_h'], c['omega_l'], c['k'], decay_rate)
+    rhs = dynamics.es_rhs(field, c['epsilon'], hp['omega_h'], c['omega_l'], c['k'], ctrl.decay_rate)
     x0 = np.r_[p0['initial_state'], c['theta_hat0'], c['xi0'], hp['eta0'], c['amplitude']].astype(float)
     t = np.arange(n + 1) * h
     sol = _solve(rhs, t, x0, method, rtol, atol, max_step=0.25)
@@ -436,17 +473,19 @@ def run_es_continuous(sc, duration=None, method='RK45', rtol=1e-8, atol=1e-10) -
     y = field.psi(digital.siso_output_argument(x[:, 0:2])[:, None])
     out = {'x': x[:n, 0:2], 'theta_hat': x[:n, 2], 'xi': x[:n, 3], 'eta': x[:n, 4], 'a': x[:n, 5],
            'y': y[:n]}
-    out['theta'] = out['theta_hat'] + out['a'] * np.sin(c['epsilon'] * t[:n])
+    out['theta'] = np.empty(n)
+    kernels.run_points('es_thetas', n, t[:n].copy(), out['theta_hat'].copy(), out['a'].copy(), ctrl.epsilon,
+                       out['theta'])
     out['y_hp'] = out['y'] - out['eta']
-    return Trajectory(t[:n], out, sc, f'continuous ({method})', {'x': x[n, 0:2], 'theta_hat': x[n, 2]})
+    return Trajectory(t[:n], out, sc, f'continuous ({method})', {'x': x[n, 0:2], 'theta_hat': x[n, 2]}, sol.compute_s)
 
 
 def run_es_averaged(sc, duration=None, rtol=1e-8, atol=1e-10) -> Trajectory:
     """eq. (16) with constant a (the scenario's amplitude); theta(0) = theta_hat(0), theta'(0) = k xi(0)."""
     n = _steps(sc, duration)
     h = sc.h
-    p0, hp, c, decay_rate = _es_setup(sc)
-    if decay_rate:
+    p0, hp, c, ctrl = _es_setup(sc)
+    if ctrl.decay_rate:
         raise ParameterError('the averaged system eq. (16) has a constant amplitude: '
                              'set es_controller.amplitude_decay=false')
     rhs = dynamics.es_averaged_rhs(sc.field(), c['amplitude'], hp['omega_h'], c['omega_l'], c['k'])
@@ -454,4 +493,4 @@ def run_es_averaged(sc, duration=None, rtol=1e-8, atol=1e-10) -> Trajectory:
     sol = _solve(rhs, t, np.array([c['theta_hat0'], c['k'] * c['xi0'], hp['eta0']], float), 'RK45', rtol, atol)
     x = sol.y.T
     return Trajectory(t[:n], {'theta_hat': x[:n, 0], 'eta': x[:n, 2]}, sc, 'averaged',
-                      {'theta_hat': x[n, 0]})
+                      {'theta_hat': x[n, 0]}, sol.compute_s)

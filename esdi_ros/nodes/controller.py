@@ -11,11 +11,11 @@ are exact in lockstep, and in realtime as long as the controller lags by fewer t
 dropped with a warning).  The force law is
 :func:`esdi_ros.core.scenario.force_law_of` (the object ``esdi simulate`` uses),
 evaluated at t_k = k h with k recovered from the stamp; with ``hold_average`` it holds
-the mean of the dither terms over [t_k, t_k + h).  ``ForceLaw.force(t, y)`` is
-``combine(*terms(t), y)``: the controller evaluates the known functions of time,
-``terms(t_k)``, when position k arrives, while the sensor and the filter work on sample
-k, and only ``combine`` when y_k - eta_k arrives -- the same arithmetic (bit for bit),
-~0.1 ms less per lockstep step (bench/graph.py).
+the mean of the dither terms over [t_k, t_{k+1}).  The force is two kernel calls
+(:mod:`esdi_ros.core.kernels`): the known functions of time, ``dither_terms``
+(``ForceLaw.sample_terms(k, h)``), when position k arrives, while the sensor and the
+filter work on sample k, and ``force`` (``ForceLaw.combine``) when y_k - eta_k arrives:
+the calls and the arithmetic of the loop kernel ``ss_run`` that ``esdi simulate`` runs.
 
 For Foxglove / RViz the controller also publishes ``dither`` (visualization_msgs/Marker,
 LINE_STRIP, namespace ``dither``, id 0, frame ``world``, stamp t_k) every
@@ -76,16 +76,16 @@ class Controller(runtime.EsdiNode):
         t_ns, x, y, _ = read_stamped(data)
         if self.marker_due.due(t_ns):
             self.markers.append((t_ns, np.array((x, y))))
-        self.pairs.stamp((t_ns, self.law.terms(sample_index(t_ns, self.h) * self.h)))
+        self.pairs.stamp((t_ns, self.law.sample_terms(sample_index(t_ns, self.h), self.h)))
 
     @guarded
     def on_signal_hp(self, data: bytes):
         self.pairs.signal(read_float64(data))
 
     def on_pair(self, item, y_hp: float):
-        t_ns, (ff, nrm) = item                              # (t_k, law.terms(t_k)) of on_position
-        f = self.law.combine(ff, nrm, y_hp)                 # = law.force(t_k, y_hp)
-        self.pub.publish(stamped(t_ns, float(f[0]), float(f[1])))
+        t_ns, terms = item                                  # (t_k, law.sample_terms(k, h)) of on_position
+        f1, f2 = self.law.combine(terms, y_hp)
+        self.pub.publish(stamped(t_ns, f1, f2))
         while self.markers and self.markers[0][0] < t_ns:         # its stamp was dropped (realtime lag)
             self.markers.popleft()
         if self.markers and self.markers[0][0] == t_ns:

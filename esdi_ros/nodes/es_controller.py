@@ -10,9 +10,9 @@ publishes, for each sample k,
 * ``amplitude``  (std_msgs/Float64) a_k  (constant, or a' = -eps^2 a with amplitude_decay)
 
 then advances (theta_hat, xi, a) by one call of
-:class:`esdi_ros.core.digital.EsControllerStep` with y_k - eta_k (xi' = -omega_l xi +
+:class:`esdi_ros.core.digital.EsControllerStep` (the kernels ``es_theta``, ``es_step``) with y_k - eta_k (xi' = -omega_l xi +
 omega_l (y - eta) a sin(eps t), theta_hat' = k xi, exact under the held product).  These
-are the calls and the order of :func:`esdi_ros.core.simulate.run_es_digital`.  The k-th
+are the calls and the order of the loop kernel ``es_run`` (``esdi simulate``).  The k-th
 signal_hp is paired with the k-th state stamp, first in first out, as the source-seeking
 ``controller`` pairs signal_hp with position stamps: both topics are reliable and ordered
 with one message per sample, so the pairs are exact in lockstep (and in realtime while
@@ -40,8 +40,7 @@ class EsController(runtime.EsdiNode):
 
     def build(self, p):
         self.h = 1.0 / p['sample_rate']
-        decay_rate = p['epsilon'] ** 2 if p['amplitude_decay'] else 0.0
-        self.es = EsControllerStep(p['epsilon'], p['omega_l'], p['k'], self.h, decay_rate)
+        self.es = EsControllerStep.from_params(p, self.h)
         self.theta_hat, self.xi, self.a = float(p['theta_hat0']), float(p['xi0']), float(p['amplitude'])
         self.pairs = StampPairing(self, self.on_pair, 'state')
         qos, out = data_qos(), record_qos()
@@ -62,10 +61,10 @@ class EsController(runtime.EsdiNode):
     def on_pair(self, t_ns: int, y_hp: float):
         t = sample_index(t_ns, self.h) * self.h
         th, a = self.theta_hat, self.a
-        self.theta_pub.publish(float64(float(self.es.theta(t, th, a))))
+        self.theta_pub.publish(float64(self.es.theta(t, th, a)))
         self.theta_hat_pub.publish(float64(th))
         self.amplitude_pub.publish(float64(a))
-        self.theta_hat, self.xi, self.a = (float(v) for v in self.es(t, th, self.xi, a, y_hp))
+        self.theta_hat, self.xi, self.a = self.es(t, th, self.xi, a, y_hp)
 
 
 def main(args=None) -> int:

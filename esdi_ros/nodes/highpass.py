@@ -2,7 +2,7 @@
 
 Subscribes ``signal`` (std_msgs/Float64, y_k); for each sample publishes ``eta``
 (eta_k) and ``signal_hp`` (y_k - eta_k), then advances eta_{k+1} =
-:func:`esdi_ros.core.digital.highpass_step` (exact for y held over h = 1/sample_rate).
+:func:`esdi_ros.core.kernels.highpass_step` (exact for y held over h = 1/sample_rate).
 Parameters ``omega_h`` (rad/s), ``eta0`` (eta(0)) and the shared ``sample_rate``.
 """
 from __future__ import annotations
@@ -11,7 +11,8 @@ import sys
 
 from std_msgs.msg import Float64
 
-from ..core.digital import highpass_decay, highpass_step
+from ..core.digital import highpass_decay
+from ..core.kernels import highpass_step
 from . import runtime
 from .callbacks import guarded
 from .messages import data_qos, float64, read_float64

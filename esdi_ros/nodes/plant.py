@@ -3,8 +3,8 @@
 Publishes ``/clock`` (rosgraph_msgs/Clock), ``position`` (geometry_msgs/PointStamped,
 q_k in m) and ``velocity`` (geometry_msgs/Vector3Stamped, q'_k in m/s), stamped t_k = k h
 with frame ``world``; subscribes ``force`` (geometry_msgs/Vector3Stamped, f_k in N).
-Each step is one call of :class:`esdi_ros.core.digital.PlantStep` (exact under the
-zero-order-held force).  The plant runs on wall-clock time; it is the only publisher
+Each step is one call of the kernel :func:`esdi_ros.core.kernels.plant_step` (exact under
+the zero-order-held force, coefficients of :class:`esdi_ros.core.digital.PlantStep`).  The plant runs on wall-clock time; it is the only publisher
 of /clock, which the other nodes follow (``use_sim_time``).
 
 For Foxglove / RViz the plant also publishes ``path`` (nav_msgs/Path): the positions q_k, one
@@ -25,11 +25,11 @@ from __future__ import annotations
 import sys
 import time
 
-import numpy as np
 from geometry_msgs.msg import PointStamped, Vector3Stamped
 from nav_msgs.msg import Path
 from rosgraph_msgs.msg import Clock
 
+from ..core.kernels import plant_step
 from ..core.scenario import plant_step_of
 from . import runtime, visual
 from .callbacks import guarded
@@ -38,15 +38,16 @@ from .stepping import SENT_RING, SteppingPlant
 
 
 class Plant(SteppingPlant):
-    """force -> (/clock, position, velocity): one ``PlantStep`` call per step."""
+    """force -> (/clock, position, velocity): one ``plant_step`` kernel call per step."""
 
     KEY = 'plant'
 
     def build(self, p):
         super().build(p)
         self.step = plant_step_of(p, self.h)
-        self.q = np.array(p['initial_position'], dtype=float)
-        self.v = np.array(p['initial_velocity'], dtype=float)
+        self.q = tuple(float(x) for x in p['initial_position'])
+        self.v = tuple(float(x) for x in p['initial_velocity'])
+        self.coefficients = self.step.coefficients
         qos = data_qos()
         self.clock_pub = self.create_publisher(Clock, '/clock', qos)
         self.pos_pub = self.create_publisher(PointStamped, 'position', qos)
@@ -67,17 +68,19 @@ class Plant(SteppingPlant):
         # position first: it starts the step's chain (sensor, controller); /clock and velocity
         # go out while the sensor works (~10 % faster lockstep, bench/graph.py), so a node's
         # sim-time clock may still read t_(k-1) while it handles sample k
-        self.pos_pub.publish(stamped(ns, float(q[0]), float(q[1])))
+        self.pos_pub.publish(stamped(ns, q[0], q[1]))
         self.clock_pub.publish(clock(ns))
-        self.vel_pub.publish(stamped(ns, float(v[0]), float(v[1])))
+        self.vel_pub.publish(stamped(ns, v[0], v[1]))
         if self.path.enabled:
             msg = self.path.add(ns, q[0], q[1])
             if msg is not None:
                 self.path_pub.publish(msg)
 
     def apply(self, f):
-        """One step of (q, v) under the held force f."""
-        self.q, self.v = self.step(self.q, self.v, f)
+        """One step of (q, v) under the held force f = (f1, f2): the kernel ``plant_step``."""
+        (q1, q2), (v1, v2) = self.q, self.v
+        q1, q2, v1, v2 = plant_step(q1, q2, v1, v2, f[0], f[1], self.coefficients)
+        self.q, self.v = (q1, q2), (v1, v2)
 
     @guarded
     def on_force(self, data: bytes):
@@ -87,7 +90,7 @@ class Plant(SteppingPlant):
                 self.fail(f'a force stamped t = {ns * 1e-9:.9g} s arrived before step 0: is another publisher '
                           'on the force topic?')
             return
-        f = np.array((f1, f2))
+        f = (f1, f2)
         if self.mode == 'lockstep':
             if ns != self.expected_ns:
                 self.fail(f'force stamped t = {ns * 1e-9:.9g} s while waiting for the force of step {self.k} '

@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import sys
 
-import numpy as np
 from geometry_msgs.msg import PointStamped
 from std_msgs.msg import Float64
 
@@ -24,7 +23,8 @@ from .messages import data_qos, float64, read_stamped
 
 
 class Sensor(runtime.EsdiNode):
-    """position -> signal: one ``field.psi`` call (and one noise draw) per message."""
+    """position -> signal: one call of the kernel ``psi`` (``Field.psi_point``) and one noise
+    draw per message."""
 
     KEY = 'sensor'
 
@@ -41,7 +41,7 @@ class Sensor(runtime.EsdiNode):
     @guarded
     def on_position(self, data: bytes):
         _, x1, x2, _ = read_stamped(data)
-        y = float(self.field.psi(np.array((x1, x2)))) + self.noise.sample()
+        y = self.field.psi_point((x1, x2)) + self.noise.sample()
         self.pub.publish(float64(y))
         self.samples += 1
 

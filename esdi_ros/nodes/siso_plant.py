@@ -7,8 +7,8 @@ psi(x1 + 3 x2) with psi the scenario's 1-D field, eq. 18 by default: the output 
 eq. 17), each sample stamped t_k = k h, frame ``world``; subscribes ``theta``
 (std_msgs/Float64, the set-point theta_k = theta_hat_k + a_k sin(eps t_k) of eq. 6a).
 Each step is one call of :class:`esdi_ros.core.digital.SisoStep` (exact under the held
-theta); y_k comes from :func:`esdi_ros.core.digital.siso_output_argument` and the field,
-as in :func:`esdi_ros.core.simulate.run_es_digital`.
+theta, the kernel ``siso_step``); y_k from the kernels ``siso_output`` and ``psi``, as in
+the loop kernel ``es_run`` of ``esdi simulate``.
 
 Everything else -- the start after the readiness handshake, lockstep and realtime, the
 watchdog, the progress lines and the summary line that ``esdi run`` reads -- is the
@@ -25,12 +25,12 @@ from __future__ import annotations
 import sys
 import time
 
-import numpy as np
 from geometry_msgs.msg import PointStamped
 from rosgraph_msgs.msg import Clock
 from std_msgs.msg import Float64
 
-from ..core.digital import SisoStep, siso_output_argument
+from ..core.digital import SisoStep
+from ..core.kernels import siso_output
 from ..core.errors import ParameterError
 from ..core.scenario import field_of
 from . import runtime
@@ -54,7 +54,7 @@ class SisoPlant(SteppingPlant):
                                  "1-D; expected 'polynomial'")
         super().build(p)
         self.step = SisoStep(self.h)
-        self.x = np.array(p['initial_state'], dtype=float)
+        self.x = tuple(float(v) for v in p['initial_state'])
         self.held = (0.0, -1)                 # realtime: the theta applied (zero-order hold), its sample
         self.theta = float('nan')             # the last theta applied
         self.thetas = 0                       # thetas received (the k-th belongs to sample k)
@@ -67,8 +67,8 @@ class SisoPlant(SteppingPlant):
         self.data_pubs = (self.clock_pub, self.state_pub, self.signal_pub)
 
     def output(self, x) -> float:
-        """y = h(x) = psi(x1 + 3 x2) (eq. 17)."""
-        return float(self.field.psi(np.array([siso_output_argument(x)])))
+        """y = h(x) = psi(x1 + 3 x2) (eq. 17): the kernels ``siso_output`` and ``psi``."""
+        return self.field.psi_point((siso_output(x[0], x[1]),))
 
     def publish_sample(self):
         ns = step_stamp_ns(self.k, self.h)
@@ -82,7 +82,7 @@ class SisoPlant(SteppingPlant):
         self.signal_pub.publish(float64(self.output(x)))
 
     def apply(self, theta):
-        self.x = self.step(self.x, theta)
+        self.x = self.step(self.x, theta)      # (x1, x2): the kernel siso_step
         self.theta = float(theta)
 
     @guarded

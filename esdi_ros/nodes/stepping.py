@@ -157,7 +157,7 @@ class SteppingPlant(EsdiNode):
         self.rt_applied = False
         self.rt_thread = None
         # realtime bookkeeping
-        self.held = (np.zeros(2), -1)                      # the input applied (zero-order hold), its sample
+        self.held = ((0.0, 0.0), -1)                       # the input applied (zero-order hold), its sample
         self.sent_wall = np.zeros(SENT_RING)               # wall time sample k was sent, at k % SENT_RING
         self.lags, self.ages, self.latencies = [], [], []
         self.forces_received = self.forces_out_of_order = 0
