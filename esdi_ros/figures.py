@@ -1,6 +1,9 @@
 """The project's plots, in one module (matplotlib, Agg): reproductions of the paper's Figs. 2,
-3 and 4 from the offline simulator, and the plot of a recorded run (:func:`plot_run`, what
-``esdi plot`` and ``esdi run --bag`` draw; per graph :func:`plot_ss_run`, :func:`plot_es_run`).
+3 and 4 from the offline simulator, the plot of a recorded run (:func:`plot_run`, what
+``esdi plot`` and ``esdi run --bag`` draw; per graph :func:`plot_ss_run`, :func:`plot_es_run`),
+and what a sweep of runs shows (:func:`sweep_figure`, what ``esdi simulate --grid / --scales
+--png`` draws: the basin map over psi_bar_M, or the outcome against the dither size with the
+windows of Assumption 4 that ``esdi landscape --min-radius`` finds).
 
 * Fig. 2 (Section 3.3): psi_bar_a (eq. 15 in closed form: eq. 19 with the corrected
   constant term) and psi (eq. 18) for a = 0.4 and a = 0.7, with the trajectory of
@@ -335,14 +338,15 @@ def plot_ss_run(run, out, grid: int = 120, dpi: int = 130, report: dict | None =
     return _save_run_plot(fig, out, dpi)
 
 
-def _save_run_plot(fig, out, dpi) -> str:
+def _save_run_plot(fig, out, dpi, argument: str = 'out') -> str:
+    """Write ``fig`` to ``out``; a ParameterError naming ``argument`` if it cannot."""
     out = pathlib.Path(out)
-    if out.parent and not out.parent.exists():
-        out.parent.mkdir(parents=True)
     try:
+        if out.parent and not out.parent.exists():
+            out.parent.mkdir(parents=True)
         fig.savefig(out, dpi=dpi)
     except (OSError, ValueError) as err:
-        raise ParameterError(f'out = {out}: cannot write the image: {err}', 'out') from None
+        raise ParameterError(f'{argument} = {out}: cannot write the image: {err}', argument) from None
     return str(out)
 
 
@@ -434,3 +438,152 @@ def plot_es_run(run, out, grid: int = 120, dpi: int = 130, report: dict | None =
         axes[-1].set_xlabel(rf"simulated time t [s]; dashed: the one-period mean of $\hat\theta$ first within "
                             f"{report['tolerance']:g} of its final mean, t = {first:.6g} s")
     return _save_run_plot(fig, out, dpi)
+
+
+# --- batch runs (esdi simulate --grid / --scales --png): what a sweep shows ------------------------
+
+RED = '#d73027'
+
+
+def sweep_kind(res) -> str:
+    """'basin' if the :class:`~esdi_ros.core.simulate.BatchResult` ``res`` is a set of
+    initial positions at one dither scale (``esdi simulate --grid``), 'scales' if it is one
+    initial position at several scales (``--scales``); a ParameterError otherwise."""
+    q0, s = np.asarray(res.initial_position, float), np.asarray(res.scale, float)
+    if q0.ndim != 2 or q0.shape[1] != 2 or s.shape != (q0.shape[0],) or q0.shape[0] < 1:
+        raise ParameterError(f'res: expected initial_position (B, 2) and scale (B,), got shapes '
+                             f'{q0.shape} and {s.shape}')
+    if np.all(s == s[0]):
+        return 'basin'
+    if np.all(q0 == q0[0]):
+        return 'scales'
+    raise ParameterError('res: neither a grid of initial positions at one dither scale nor one initial '
+                         'position at several scales (both vary)')
+
+
+def sweep_figure(sc, res, tolerance: float, path, windows=None, *, grid: int = 161,
+                 landscape_grid: int | None = None, scan: int = 16, tol: float = 1e-3,
+                 dpi: int = 120) -> dict:
+    """The figure of a batch of runs (:func:`esdi_ros.core.simulate.run_batch`) of the
+    source-seeking scenario ``sc`` into the PNG ``path``; a run has converged when the
+    centre of its final orbit is within ``tolerance`` (m) of psi's global maximizer
+    (``res.distance <= tolerance``, as ``esdi simulate`` counts).
+
+    * A grid of initial positions at one dither scale s (:func:`sweep_kind` 'basin'): the
+      basin map -- each start coloured converged / trapped, the final orbit centres, over
+      psi_bar_M (eq. 31; :func:`~esdi_ros.core.landscape.psi_bar_grid` on ``grid`` points
+      per axis) for the traced curve s (mu/m) M (eq. 24), on the square spanned by the
+      starts and the source, padded by half the spacing of the starts; the source marked.
+    * One start at several scales s ('scales'): outcome against the dither size s * a
+      (a: the radius of the traced disk, or 1 for other curves, so the size is the scale
+      factor of M; :class:`~esdi_ros.core.landscape.ScenarioLandscape`): the fraction of
+      the runs at each size that converged, and the distance of the final centre from
+      the source, with every window of sizes in which Assumption 4 holds shaded.
+      ``windows`` (a list of :class:`~esdi_ros.core.landscape.Window` in those sizes):
+      default the windows ``esdi landscape --min-radius`` finds over the sizes of the
+      sweep -- ``ScenarioLandscape(sc, grid=landscape_grid).windows(min, max, scan,
+      tol)``, i.e. ``esdi landscape SC --min-radius --radius-range MIN MAX --scan SCAN
+      --tol TOL [--grid N]``.
+
+    Returns the numbers drawn: 'kind', 'runs', 'converged' (count), 'tolerance_m', 'file';
+    for a basin map 'trapped' and 'region'; for a sweep 'variable', 'sizes' (B,),
+    'converged_runs' (B,), 'distance' (B,), 'fraction_converged' per distinct size, the
+    'windows' (as dicts), 'shaded' (the (x0, x1) spans drawn) and 'search' (the search's
+    range, scan, tol and grid; None when ``windows`` was given)."""
+    from .core import landscape
+
+    if not (np.isfinite(tolerance) and tolerance > 0):
+        raise ParameterError(f'tolerance = {tolerance!r}: expected a distance > 0 m', 'tolerance')
+    field = sc.field()
+    if field.dim != 2:
+        raise ParameterError(f'{sc.source}: sweep figures are for the source-seeking graph (a 2-D field), '
+                             f'not {sc.graph}')
+    kind = sweep_kind(res)
+    dist = np.asarray(res.distance, float)
+    ok = dist <= tolerance
+    star = field.global_maximizer()
+    out = {'kind': kind, 'runs': int(ok.size), 'converged': int(ok.sum()), 'tolerance_m': float(tolerance)}
+    fig = _figure((8.6, 7.4) if kind == 'basin' else (9.0, 7.0))
+    if kind == 'basin':
+        out.update(_basin_panel(fig, sc, res, ok, star, grid, landscape))
+    else:
+        out.update(_scales_panels(fig, sc, res, ok, dist, tolerance, windows, landscape_grid, scan, tol,
+                                   landscape))
+    fig.suptitle(f"{sc.source}: {out['converged']} of {out['runs']} runs converged\n(final orbit centre "
+                 f"within {tolerance:g} m of the source after {res.steps * sc.h:g} s)", fontsize=10.5)
+    out['file'] = _save_run_plot(fig, path, dpi, 'png')
+    return out
+
+
+def _basin_panel(fig, sc, res, ok, star, grid, landscape) -> dict:
+    q0 = np.asarray(res.initial_position, float)
+    pts = np.vstack([q0, star[None]])
+    gaps = [np.diff(np.unique(q0[:, i])) for i in range(2)]
+    pad = 0.5 * min([float(g.min()) for g in gaps if g.size] or [1.0])     # half the starts' spacing
+    lo, hi = pts.min(axis=0) - pad, pts.max(axis=0) + pad
+    centre, half = (lo + hi) / 2, float((hi - lo).max()) / 2
+    region = landscape.Region(centre[0] - half, centre[0] + half, centre[1] - half, centre[1] + half)
+    s = float(res.scale[0])
+    manifold = sc.traced_manifold().scaled(s)
+    gv = landscape.psi_bar_grid(sc.field(), manifold, region, grid)
+    ax = fig.add_subplot(1, 1, 1)
+    im = ax.pcolormesh(gv.x, gv.y, gv.psi_bar, cmap='viridis', shading='gouraud', rasterized=True)
+    ax.contour(gv.x, gv.y, gv.psi_bar, levels=14, colors='white', linewidths=0.4, alpha=0.5)
+    size = f'disk radius {s * sc.traced_manifold().extent:.4g} m' if sc.manifold().kind == 'disk' \
+        else f'{manifold.kind} curve, scale {s:g}'
+    fig.colorbar(im, ax=ax, shrink=0.85, label=rf'$\bar\psi_M$ (eq. 31), traced {size}')
+    centres = np.asarray(res.centre, float)
+    for mask, colour, name in ((ok, GREEN, 'converged'), (~ok, RED, 'trapped')):
+        if mask.any():
+            ax.plot(q0[mask, 0], q0[mask, 1], 'o', ms=6, mfc=colour, mec='black', mew=0.5, ls='',
+                    label=f'start, {name} ({int(mask.sum())})')
+            ax.plot(centres[mask, 0], centres[mask, 1], 'x', ms=5, color=colour, ls='',
+                    label=f'final orbit centre, {name}')
+    ax.plot(*star, marker='*', ms=16, mfc='white', mec='black', ls='', label=r'source (global max of $\psi$)')
+    ax.set(xlim=(region.x0, region.x1), ylim=(region.y0, region.y1), aspect='equal',
+           xlabel='$q_1$ [m]', ylabel='$q_2$ [m]', title='basin map: where the runs end')
+    ax.legend(loc='lower left', fontsize=7.5, framealpha=0.85)
+    return {'trapped': int((~ok).sum()), 'region': [float(v) for v in (region.x0, region.x1, region.y0, region.y1)]}
+
+
+def _scales_panels(fig, sc, res, ok, dist, tolerance, windows, landscape_grid, scan, tol, landscape) -> dict:
+    pr = landscape.ScenarioLandscape(sc, grid=landscape_grid)
+    sizes = np.asarray(res.scale, float) * pr.size
+    search = None
+    if windows is None:
+        lo, hi = float(sizes.min()), float(sizes.max())
+        found = pr.windows(lo, hi, scan, tol)
+        windows = found.windows
+        search = {'range': [lo, hi], 'scan': scan, 'tol': tol, 'grid': pr.grid,
+                  'evaluations': found.evaluations}
+    uniq = np.unique(sizes)
+    frac = np.array([ok[sizes == v].mean() for v in uniq])
+    top, bottom = fig.add_subplot(2, 1, 1), fig.add_subplot(2, 1, 2)
+    bottom.sharex(top)
+    shaded = []
+    for k, w in enumerate(windows):
+        for ax in (top, bottom):
+            span = ax.axvspan(w.first, w.last, color=BLUE, alpha=0.15, lw=0,
+                              label='Assumption 4 holds (esdi landscape)' if k == 0 else None)
+        shaded.append((float(span.get_x()), float(span.get_x() + span.get_width())))
+    top.plot(uniq, frac, 'o-', color=GREEN, mec='black', ms=6, lw=1.2, label='fraction converged')
+    top.set(ylim=(-0.05, 1.05), ylabel='fraction converged')
+    for mask, colour, name in ((ok, GREEN, 'converged'), (~ok, RED, 'not converged')):
+        if mask.any():
+            bottom.semilogy(sizes[mask], np.maximum(dist[mask], 1e-9), 'o', color=colour, mec='black', label=name)
+    bottom.axhline(tolerance, color='0.3', ls='--', lw=0.9, label=f'tolerance {tolerance:g} m')
+    if pr.is_disk:
+        xlabel = f'radius a of the traced disk [m] (scale x {pr.size:.4g} m' + \
+            (', (mu/m) times the controller\'s, eq. 24)' if pr.ratio != 1.0 else ')')
+    else:
+        xlabel = f'scale factor of the dither curve M ({sc.manifold().kind})'
+    bottom.set(xlabel=xlabel, ylabel='distance of the final orbit\ncentre from the source [m]')
+    for ax in (top, bottom):
+        ax.axvline(pr.size, color='0.4', ls=':', lw=1.0)
+        ax.grid(alpha=0.3)
+        ax.legend(loc='best', fontsize=8, framealpha=0.85)
+    q0 = np.asarray(res.initial_position, float)[0]
+    top.set_title(f"one start q(0) = ({q0[0]:g}, {q0[1]:g}), {len(uniq)} dither sizes; dotted: the scenario's")
+    return {'variable': pr.size_name, 'sizes': sizes.tolist(), 'converged_runs': ok.tolist(),
+            'distance': dist.tolist(), 'fraction_converged': [[float(v), float(f)] for v, f in zip(uniq, frac)],
+            'windows': [w.as_dict() for w in windows], 'shaded': shaded, 'search': search}

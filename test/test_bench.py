@@ -54,15 +54,21 @@ def row(stdout: str, label: str, columns: int) -> list:
 
 
 def test_offline_bench():
-    out = run_bench('offline.py', '--steps', 200, '--repeat', 1, '--batch', 16, '--batch-duration', 1)
+    out = run_bench('offline.py', '--steps', 200, '--repeat', 1, '--batch', 16, '--batch-duration', 1,
+                    '--sweep', 16, '--sweep-duration', 1)
     assert '200 steps of h = 0.005 s' in out and 'x digital' in out
-    rows = {k: row(out, k, 5) for k in ('digital (fast path)', 'digital (per-node calls)',
-                                         'solve_ivp RK45 rtol 1e-6', 'solve_ivp DOP853 rtol 1e-6')}
+    rows = {k: row(out, k, 5) for k in ('digital (compiled loop)', 'digital (interpreted)',
+                                         'RK45 anchor (plain floats)', 'solve_ivp RK45 (project rhs)')}
     assert all(v[0] > 0 and v[1] > 0 and v[2] > 0 for v in rows.values())
-    assert rows['digital (fast path)'][2] == 1.0                  # the reference of the ratios
-    batch = row(out, 'batch:', 4)
-    assert batch[:2] == [16, 200] and batch[3] > 0
-    assert row(out, 'goals: digital', 1)[0] > 0
+    assert rows['digital (compiled loop)'][2] == 1.0                  # the reference of the ratios
+    assert row(out, 'batch:', 3)[:2] == [16, 200]
+    for label in ('run_batch', 'bare kernel', 'run_batch / bare kernel', 'dask 1 worker / dask 2 workers'):
+        assert row(out, label, 1)[0] > 0, label
+    assert row(out, 'local batch', 3)[1] > 0                          # (threads), seconds, rate
+    for label in ('dask 1 worker', 'dask 2 workers'):
+        assert row(out, label, 2)[0] > 0, label                       # seconds, rate
+    assert row(out, 'goals: digital / RK45 anchor', 1)[0] > 0
+    assert row(out, 'goal: 2 Dask workers / 1 =', 1)[0] > 0
 
 
 @pytest.mark.ros

@@ -115,3 +115,16 @@ def test_a_plain_batch_never_imports_dask():
     out = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True, timeout=120)
     assert out.returncode == 0, out.stderr
     assert out.stdout.strip().splitlines()[-1] == '[]'
+
+
+def test_a_sweep_draws_its_figure_and_saves_one_file(tmp_path, capsys):
+    # --png through the command (the figure itself: test_sweep_figures.py); --save one .npz
+    png, npz = tmp_path / 'basin.png', tmp_path / 'basin.npz'
+    assert cli.main(['simulate', str(FIG4), '--set', 'plant.duration=2.0', '--grid', '-8', '8', '-8', '8', '3',
+                     '--png', str(png), '--save', str(npz), '--json']) == 0
+    import json
+    out = json.loads(capsys.readouterr().out)
+    assert out['png'] == str(png) and png.read_bytes()[:8] == b'\x89PNG\r\n\x1a\n'
+    saved = np.load(npz)
+    assert saved['final_q'].shape == (9, 2) and int(saved['steps']) == out['steps'] == 400
+    assert out['compute_s'] > 0 and out['trajectory_steps_per_s'] > 0 and out['threads'] >= 1

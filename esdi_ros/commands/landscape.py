@@ -2,8 +2,9 @@
 
 Computes the locally averaged signal (psi_bar_M, eq. 31, for source seeking; psi_bar_a,
 eq. 15, for the classical loop) over a region, finds its critical points, checks
-Assumption 4 (2-D) or Assumption 3 (1-D) and optionally searches the smallest dither
-size for which the check passes.  See :mod:`esdi_ros.core.landscape` for the methods
+Assumption 4 (2-D) or Assumption 3 (1-D) and optionally (``--min-radius``) searches
+every window of dither sizes in which the check passes -- the smallest size and where
+it fails again -- with :class:`esdi_ros.core.landscape.ScenarioLandscape`.  See :mod:`esdi_ros.core.landscape` for the methods
 and exactly what is checked.
 """
 from __future__ import annotations
@@ -14,11 +15,10 @@ import numpy as np
 
 from . import add_scenario_arguments, load_scenario
 from ..core import landscape as L
-from ..core.errors import ParameterError
 
 NAME = 'landscape'
 HELP = ('the averaged signal psi_bar of a scenario: its critical points, whether Assumption 4 '
-        '(Assumption 3 in 1-D) holds, and the smallest dither radius for which it does')
+        '(Assumption 3 in 1-D) holds, and the windows of dither radii for which it does')
 
 
 def add_arguments(p):
@@ -34,80 +34,25 @@ def add_arguments(p):
     p.add_argument('--json', action='store_true', help='print the report as JSON')
     p.add_argument('--png', metavar='FILE', help='write a plot of psi, psi_bar and the critical points')
     p.add_argument('--min-radius', action='store_true',
-                   help='search the smallest disk radius (1-D: amplitude a; other curves: scale '
-                   'factor of M) for which the conditions hold')
+                   help='search the disk radii (1-D: amplitude a; other curves: scale factor of M) '
+                   'for which the conditions hold: the smallest, and every window of them in the '
+                   'range, each edge bisected to --tol')
     p.add_argument('--tol', type=float, default=1e-3, help='--min-radius: tolerance (default 1e-3)')
     p.add_argument('--radius-range', nargs=2, type=float, metavar=('LOW', 'HIGH'),
-                   help='--min-radius: search range (default (0, 2 x the scenario value])')
+                   help='--min-radius: search range (default: 2/SCAN .. 2 times the scenario value)')
     p.add_argument('--scan', type=int, default=16,
                    help='--min-radius: number of scanned values before the bisection (default 16)')
-
-
-# --- setting up the problem from a scenario ---------------------------------------------------
-
-class Problem:
-    """What the scenario asks to examine: field, dither size and how to rebuild M."""
-
-    def __init__(self, sc, args):
-        self.sc = sc
-        self.field = sc.field()
-        self.dim = self.field.dim
-        if self.dim == 1:                   # the classical graph (Section 3): a dither amplitude
-            c = sc.node('es_controller')
-            self.size = float(c['amplitude'])
-            self.size_name = 'amplitude a'
-            self.start = np.array([c['theta_hat0']])
-            self.decaying = bool(c['amplitude_decay'])
-            self.manifold = None
-        else:
-            plant = sc.node('plant')
-            m = sc.manifold()
-            self.ratio = sc.mass_ratio()
-            self.base = sc.traced_manifold()                                   # eq. (24)
-            self.manifold = self.base
-            self.is_disk = m.kind == 'disk'
-            self.size = float(self.base.extent) if self.is_disk else 1.0
-            self.size_name = 'disk radius a' if self.is_disk else 'scale factor of M'
-            self.start = np.asarray(plant['initial_position'], float)
-            self.decaying = False
-        self.grid = args.grid if args.grid is not None else (801 if self.dim == 1 else 201)
-        self.method = args.method
-        self.region = self._region(args.region)
-
-    def _region(self, vals):
-        star = self.field.global_maximizer()
-        if self.dim == 1:
-            if vals is None:
-                m = max(self.size, 0.25 * abs(self.start[0] - star[0]))
-                return (min(self.start[0], star[0]) - m, max(self.start[0], star[0]) + m)
-            if len(vals) != 2:
-                raise ParameterError(f'--region {" ".join(f"{v:g}" for v in vals)}: a 1-D scenario '
-                                     'needs two values T0 T1')
-            return tuple(vals)
-        if vals is None:
-            return L.default_region(self.field, self.manifold, self.start)
-        if len(vals) != 4:
-            raise ParameterError(f'--region {" ".join(f"{v:g}" for v in vals)}: a 2-D scenario needs '
-                                 'four values X0 X1 Y0 Y1')
-        return L.Region(*vals)
-
-    def manifold_for(self, size):
-        return self.base.scaled(size / self.size)
-
-    def analyze(self, size=None):
-        size = self.size if size is None else size
-        if self.dim == 1:
-            return L.analyze_1d(self.field, size, self.region, self.grid)
-        return L.analyze(self.field, self.manifold_for(size), self.region, self.grid, self.method)
 
 
 # --- the command -------------------------------------------------------------------------------
 
 def run(args) -> int:
     sc = load_scenario(args)
-    if args.grid is not None and args.grid < 8:
-        raise ParameterError(f'--grid {args.grid}: expected a whole number of grid points >= 8')
-    pr = Problem(sc, args)
+    pr = L.ScenarioLandscape(sc, args.region, args.grid, args.method)
+    search = None
+    if args.min_radius:                 # first: a bad --scan, --tol or --radius-range fails at once
+        lo, hi = args.radius_range if args.radius_range else (None, None)
+        search = pr.windows(lo, hi, args.scan, args.tol)
     res = pr.analyze()
     report = {'scenario': sc.source, 'graph': sc.graph, pr.size_name.replace(' ', '_'): pr.size}
     if pr.dim == 2 and pr.ratio != 1.0:
@@ -121,10 +66,7 @@ def run(args) -> int:
         threshold = L.cubic_threshold(pr.field.coefficients)
         report['closed_form_threshold'] = threshold
     report.update(res.as_dict())
-    search = None
-    if args.min_radius:
-        lo, hi = args.radius_range if args.radius_range else (2 * pr.size / args.scan, 2 * pr.size)
-        search = L.min_radius(lambda s: pr.analyze(s).holds, lo, hi, args.scan, args.tol)
+    if search is not None:
         report['min_radius'] = {'variable': pr.size_name, **search.as_dict()}
     if args.png:
         plot(pr, res, args.png, search)
@@ -203,11 +145,25 @@ def print_report(pr, res, report, search, threshold):
             print(f'    conditions already hold at the smallest scanned value {search.a_hold:.6g}')
         else:
             print('    conditions hold nowhere in the scanned range (--radius-range)')
-        later = L._later_failures(search.scan)
-        if later:
-            print(f"    note: they fail again at {', '.join(f'{a:.3g}' for a in later)} (not monotone)")
+        print('\n'.join(window_lines(pr.size_name, search)))
     if 'png' in report:
         print(f"  plot: {report['png']}")
+
+
+def window_lines(name, search):
+    """The lines of the text report that describe ``search.windows`` (:class:`L.Window`)."""
+    lo, hi = search.range
+    if not search.windows:
+        return [f'  windows of {name} in [{lo:.6g}, {hi:.6g}] where the conditions hold: none']
+    lines = [f'  windows of {name} in [{lo:.6g}, {hi:.6g}] where the conditions hold '
+             f'(each edge bracketed to {search.tol:g}):']
+    for k, w in enumerate(search.windows, 1):
+        start = (f'hold already at {w.first:.6g} (the low end)' if w.lower is None else
+                 f'fail at {w.lower[0]:.6g}, hold from {w.lower[1]:.6g}')
+        end = (f'still hold at {w.last:.6g} (the high end)' if w.upper is None else
+               f'hold at {w.upper[0]:.6g}, fail again from {w.upper[1]:.6g}')
+        lines.append(f'    {k}. {start}; {end}')
+    return lines
 
 
 # --- the plot -------------------------------------------------------------------------------------

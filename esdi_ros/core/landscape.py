@@ -52,9 +52,20 @@ fine compared with psi_bar's features excludes.  From each candidate cell Newton
 method (scipy.optimize.root, 'hybr', with the Hessian by central differences of the
 boundary-integral gradient) converges to the critical point; roots are kept if they
 lie in the cell grown by one cell on each side and in the region, and merged when
-closer than 1e-6 of the grid spacing.  They are classified by the Hessian's
-eigenvalues: both < 0 maximum, both > 0 minimum, opposite signs saddle, otherwise
-degenerate.
+closer than 1e-6 of the grid spacing.  Two critical points closer than a cell (near a
+bifurcation) need not show the sign changes on the cell's corners, so the search is
+repeated with REFINE = 8 times finer spacing in the 3 x 3 cells around every point
+found and around every small local minimum of |grad psi_bar_M| (:func:`ghost_points`:
+the gradient nearly vanishes between two close critical points).  Without it the
+grid decided where the conditions start or stop to hold: for eq. (36) at a = 1.36,
+1.3e-3 above the pitchfork at the origin (a_c = 1.358695, below), the four maxima
+0.11 m from the origin were missed on the 61-, 121- and 201-point grids (tested), and
+without the local minima of |grad| the saddle-minimum pairs that annihilate at
+a = 0.979126 were missed on the 121-point grid from a = 0.97876 on.  With both, the
+window edges below agree on grids of 61, 121 and 201 points to 1e-5.  A pair closer
+than a cell / REFINE can still be missed; a missed pair of index sum 0 passes the
+Poincare-Hopf check below.  The points are classified by the Hessian's eigenvalues:
+both < 0 maximum, both > 0 minimum, opposite signs saddle, otherwise degenerate.
 
 Consistency check (Poincare-Hopf): the winding number of grad psi_bar along the
 region's boundary equals the sum of the indices of the critical points inside
@@ -76,18 +87,32 @@ In the region R (a rectangle) only -- nothing outside R can be checked numerical
         (C is the disk of radius r_C around q*; whether the condition continues beyond
         R is not checked.)
 
-Smallest radius (:func:`min_radius`)
-------------------------------------
+Windows of radii (:func:`min_radius`)
+-------------------------------------
 The conditions are not monotone in the radius in general.  For eq. (36) and a disk
 the ripple cos(3 q1) + cos(3 q2) is averaged by the factor 2 J1(3a)/(3a), which
 vanishes at 3a = 3.83 and is negative for a in (1.28, 2.34): the ripple returns,
 inverted, and the origin becomes a local minimum surrounded by a ring of maxima
-(tested at a = 1.7).  So the search scans the radius on a grid and bisects only the
-first bracket [a_i-1 fails, a_i holds], assuming one transition inside it (the
-scan spacing must be finer than the features of the pattern); it reports the whole
-scan so that later failures are visible.  In 1-D for a quartic psi, psi_bar_a' is
-a cubic and Assumption 3 holds iff its discriminant is negative (one simple real
-root); :func:`cubic_threshold` gives that threshold in closed form.
+(tested at a = 1.6 and 1.7).  Where exactly: by symmetry the Hessian of psi_bar_M at
+the origin is h I, and h = Laplacian / 2 = C'(a) / a with C(r) = exp(-r^2/25) (6 +
+2 J0(3r)) the mean of psi over the circle of radius r (divergence theorem), so the
+origin is a maximum while
+
+    C'(a) = -exp(-a^2/25) (6 J1(3a) + (2a/25) (6 + 2 J0(3a))) < 0,
+
+which fails on (1.358695, 2.130249) (the zeros of C').  The conditions hold from the
+saddle-node at a = 0.979126 (the last saddle-minimum pairs on the diagonals
+annihilate, at (t, t) with t = 1.5256 and its mirror images) to a_c = 1.358695, and
+again from 2.130249 (scanned to a = 6 at spacing 0.025: one window, open above).
+
+So the search scans the radius on a grid and bisects every bracket [a_i-1, a_i] whose
+ends differ, assuming one transition inside it (the scan spacing must be finer than
+the features of the pattern), and reports each window of radii in which the
+conditions hold with both edges bracketed to the tolerance.  In 1-D for a quartic
+psi, psi_bar_a' is a cubic and Assumption 3 holds iff its discriminant is negative
+(one simple real root); :func:`cubic_threshold` gives that threshold in closed form,
+and the discriminant, a cubic in a^2 with one real root, makes (a_c, inf) the only
+window.
 """
 from __future__ import annotations
 
@@ -105,6 +130,11 @@ from .manifolds import Manifold
 EDGE_TOL = 1e-12
 #: relative step of the central differences for the Hessian (times the region's size)
 HESSIAN_STEP = 1e-6
+#: sub-cells per grid cell in the patch searched again around each critical point found
+REFINE = 8
+#: a local minimum of |grad psi_bar| at most this fraction of the largest |grad| within two
+#: cells is searched again with the finer patch (:func:`ghost_points`)
+GHOST_RATIO = 0.25
 
 
 # --- regions and grids ---------------------------------------------------------------
@@ -331,23 +361,13 @@ def candidate_cells(grad):
     return np.argwhere(ok)
 
 
-def critical_points(field: Field, manifold: Manifold, region: Region, x, y, grad):
-    """Every critical point of psi_bar_M found from the grid gradient ``grad`` (ny, nx, 2)
-    on x, y (module docstring); sorted by decreasing psi_bar_M.  Returns
-    (list of :class:`CriticalPoint`, number of candidate cells)."""
+def _newton_in_cells(g, H, region, x, y, cells, gscale, found, merge):
+    """Newton (scipy.optimize.root, 'hybr') from the centre and the corners of each cell
+    [x_ix, x_ix+1] x [y_iy, y_iy+1] of ``cells``; appends to ``found`` the first root of
+    each cell that lies in the cell grown by one cell on each side and in ``region`` and
+    is farther than ``merge`` (dx, dy) from every root already found."""
     from scipy.optimize import root
     dx, dy = x[1] - x[0], y[1] - y[0]
-    step = HESSIAN_STEP * region.size
-    gscale = float(np.max(np.linalg.norm(grad, axis=-1))) or 1.0
-
-    def g(q):
-        return averaging.grad_psi_bar(field, manifold, q)
-
-    def H(q):
-        return hessian_psi_bar(field, manifold, q, step)
-
-    cells = candidate_cells(grad)
-    found: list[np.ndarray] = []
     for iy, ix in cells:
         lo = np.array([x[ix] - dx, y[iy] - dy])
         hi = np.array([x[ix + 1] + dx, y[iy + 1] + dy])
@@ -358,9 +378,63 @@ def critical_points(field: Field, manifold: Manifold, region: Region, x, y, grad
             q = sol.x
             if (np.all(q >= lo) and np.all(q <= hi) and region.contains(q)
                     and np.linalg.norm(g(q)) <= 1e-9 * gscale):
-                if not any(abs(q[0] - p[0]) < 1e-6 * dx and abs(q[1] - p[1]) < 1e-6 * dy for p in found):
+                if not any(abs(q[0] - p[0]) < merge[0] and abs(q[1] - p[1]) < merge[1] for p in found):
                     found.append(q)
                 break
+
+
+def ghost_points(x, y, grad, ratio: float = GHOST_RATIO):
+    """Grid points (list of (2,) arrays) where |grad| (grad: (ny, nx, 2)) has a local
+    minimum over its 3 x 3 neighbours and is at most ``ratio`` times the largest |grad|
+    within two cells: where two critical points closer than a cell may hide."""
+    from scipy.ndimage import maximum_filter, minimum_filter
+    gn = np.linalg.norm(grad, axis=-1)
+    low = (gn == minimum_filter(gn, 3, mode='nearest')) & (gn <= ratio * maximum_filter(gn, 5, mode='nearest'))
+    return [np.array([x[j], y[i]]) for i, j in np.argwhere(low)]
+
+
+def _patch_axis(x, c, refine):
+    """The axis of the patch around c: [c - 1.5 dx, c + 1.5 dx] clipped to [x0, x_-1],
+    spacing dx / refine (at least 2 points)."""
+    dx = x[1] - x[0]
+    lo, hi = max(c - 1.5 * dx, x[0]), min(c + 1.5 * dx, x[-1])
+    return np.linspace(lo, hi, max(2, int(round((hi - lo) / dx * refine)) + 1))
+
+
+def critical_points(field: Field, manifold: Manifold, region: Region, x, y, grad, refine: int = REFINE):
+    """Every critical point of psi_bar_M found from the grid gradient ``grad`` (ny, nx, 2)
+    on x, y (module docstring), then again with ``refine`` times finer spacing in the
+    patch of 3 x 3 cells around each point found and each :func:`ghost_points` point;
+    sorted by decreasing psi_bar_M.  Returns (list of :class:`CriticalPoint`, number of
+    candidate cells on the grid)."""
+    dx, dy = x[1] - x[0], y[1] - y[0]
+    step = HESSIAN_STEP * region.size
+    gscale = float(np.max(np.linalg.norm(grad, axis=-1))) or 1.0
+    merge = (1e-6 * dx, 1e-6 * dy)
+
+    def g(q):
+        return averaging.grad_psi_bar(field, manifold, q)
+
+    def H(q):
+        return hessian_psi_bar(field, manifold, q, step)
+
+    cells = candidate_cells(grad)
+    found: list[np.ndarray] = []
+    _newton_in_cells(g, H, region, x, y, cells, gscale, found, merge)
+    if refine > 1:
+        # two critical points closer than a cell (near a bifurcation: the ring of maxima born
+        # at the origin for eq. 36 just above a = 1.3587, the saddle-minimum pairs that
+        # annihilate near a = 0.9791) need not show the sign changes on a cell's corners;
+        # the patches of finer spacing around each point found and each small local minimum
+        # of |grad psi_bar| (the gradient nearly vanishes between two close critical points)
+        # resolve them
+        seeds = list(found)
+        seeds += [c for c in ghost_points(x, y, grad)          # not already in a point's patch
+                  if not any(abs(c[0] - p[0]) <= dx and abs(c[1] - p[1]) <= dy for p in found)]
+        for q in seeds:
+            sx, sy = _patch_axis(x, q[0], refine), _patch_axis(y, q[1], refine)
+            sub = gradient_grid(field, manifold, sx, sy)
+            _newton_in_cells(g, H, region, sx, sy, candidate_cells(sub), gscale, found, merge)
     if not found:
         return [], len(cells)
     Q = np.array(found)
@@ -665,23 +739,54 @@ def cubic_threshold(coefficients) -> float:
     return float('nan')
 
 
-# --- smallest radius ----------------------------------------------------------------------
+# --- windows of radii -----------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class Window:
+    """An interval of dither sizes (disk radius a, amplitude a in 1-D, or scale factor of M)
+    in which the conditions hold.
+
+    ``lower`` = (fail, hold): the conditions fail at ``fail`` and hold at ``hold``,
+    hold - fail <= tol, so they start to hold in (fail, hold]; None if they already
+    hold at the low end of the searched range.  ``upper`` = (hold, fail): they hold at
+    ``hold`` and fail at ``fail``, fail - hold <= tol, so they fail again in (hold,
+    fail]; None if they still hold at the high end.  ``first``, ``last``: the smallest
+    and largest size at which they were seen to hold (the inner ends of the brackets,
+    or the range's ends)."""
+
+    lower: tuple | None
+    upper: tuple | None
+    first: float
+    last: float
+
+    def as_dict(self):
+        return {'holds_from': self.first, 'holds_to': self.last,
+                'lower': None if self.lower is None else [float(v) for v in self.lower],
+                'upper': None if self.upper is None else [float(v) for v in self.upper],
+                'open_below': self.lower is None, 'open_above': self.upper is None}
+
 
 @dataclass
 class RadiusSearch:
-    """Result of :func:`min_radius`: the scan [(radius, holds)], and the bracket
-    a_fail < a_hold, a_hold - a_fail <= tol, in which the conditions start to hold
-    (None if they hold at the first scan point or at none)."""
+    """Result of :func:`min_radius`: the scan [(radius, holds)], every :class:`Window` of
+    the searched range in which the conditions hold (ascending), and, for compatibility,
+    the first window's lower bracket a_fail < a_hold, a_hold - a_fail <= tol, in which
+    the conditions start to hold (a_fail None if they hold at the first scan point,
+    both None if they hold nowhere)."""
 
     scan: list
     a_fail: float | None
     a_hold: float | None
     tol: float
     evaluations: int
+    windows: list = dc_field(default_factory=list)
+    range: tuple = (None, None)
 
     def as_dict(self):
         return {'scan': [[float(a), bool(h)] for a, h in self.scan], 'a_fail': self.a_fail,
                 'a_hold': self.a_hold, 'tolerance': self.tol, 'evaluations': self.evaluations,
+                'range': None if None in self.range else [float(v) for v in self.range],
+                'windows': [w.as_dict() for w in self.windows],
                 'holds_again_after_failing': _later_failures(self.scan)}
 
 
@@ -696,31 +801,155 @@ def _later_failures(scan):
     return out
 
 
+def _bisect(holds, a, b, ha: bool, tol: float):
+    """Bisect [a, b] with holds(a) = ha != holds(b) down to b - a <= tol; returns (a, b,
+    evaluations) with holds(a) = ha still (one transition assumed inside)."""
+    count = 0
+    while b - a > tol:
+        mid = 0.5 * (a + b)
+        count += 1
+        if bool(holds(mid)) == ha:
+            a = mid
+        else:
+            b = mid
+    return a, b, count
+
+
+def _check_scan(scan):
+    if isinstance(scan, bool) or not isinstance(scan, (int, np.integer)) or scan < 2:
+        raise ParameterError(f'scan = {scan!r}: expected a whole number >= 2', 'scan')
+    return int(scan)
+
+
 def min_radius(holds, lo: float, hi: float, scan: int = 16, tol: float = 1e-3) -> RadiusSearch:
-    """Smallest radius in [lo, hi] at which ``holds(radius) -> bool`` becomes true:
-    scan ``scan`` equispaced radii, then bisect the first bracket (fails, holds) down to
-    ``tol`` (module docstring: why not a plain bisection)."""
+    """Every interval of radii in [lo, hi] in which ``holds(radius) -> bool`` is true.
+
+    Scans ``scan`` equispaced radii, then bisects each bracket of consecutive scan points
+    with different verdicts down to ``tol``: (fails, holds) gives a window's lower edge,
+    (holds, fails) its upper edge (module docstring: why not a plain bisection).  One
+    transition per bracket is assumed: a window (or a gap) narrower than the scan
+    spacing between two scan points of the other verdict is not seen.  The first
+    window's lower bracket is also returned as (a_fail, a_hold): the smallest radius."""
     if not (np.isfinite(lo) and np.isfinite(hi) and 0 < lo < hi):
-        raise ParameterError(f'radius range {lo!r} .. {hi!r}: expected 0 < low < high')
+        raise ParameterError(f'radius_range = {lo:g} {hi:g}: expected finite 0 < low < high',
+                             'radius_range')
     if not (np.isfinite(tol) and tol > 0):
         raise ParameterError(f'tol = {tol!r}: expected a number > 0', 'tol')
-    if isinstance(scan, bool) or not isinstance(scan, (int, np.integer)) or scan < 2:
-        raise ParameterError(f'scan {scan!r}: expected a whole number >= 2')
-    grid = np.linspace(lo, hi, int(scan))
+    grid = np.linspace(lo, hi, _check_scan(scan))
     res = [(float(a), bool(holds(a))) for a in grid]
     count = len(res)
-    first = next((i for i, (_, h) in enumerate(res) if h), None)
-    if first is None or first == 0:
-        return RadiusSearch(res, None, res[0][0] if first == 0 else None, tol, count)
-    a_fail, a_hold = res[first - 1][0], res[first][0]
-    while a_hold - a_fail > tol:
-        mid = 0.5 * (a_fail + a_hold)
-        count += 1
-        if holds(mid):
-            a_hold = mid
+    edges = {}                       # index i of the bracket [grid i, grid i+1] -> bisected bracket
+    for i in range(len(res) - 1):
+        if res[i][1] != res[i + 1][1]:
+            a, b, k = _bisect(holds, res[i][0], res[i + 1][0], res[i][1], tol)
+            edges[i] = (a, b)
+            count += k
+    windows = []
+    i = 0
+    while i < len(res):
+        if not res[i][1]:
+            i += 1
+            continue
+        j = i
+        while j + 1 < len(res) and res[j + 1][1]:
+            j += 1
+        lower = None if i == 0 else edges[i - 1]               # (fails, holds)
+        upper = None if j == len(res) - 1 else edges[j]        # (holds, fails)
+        windows.append(Window(lower, upper, res[i][0] if lower is None else lower[1],
+                              res[j][0] if upper is None else upper[0]))
+        i = j + 1
+    if not windows:
+        a_fail = a_hold = None
+    else:
+        w = windows[0]
+        a_fail, a_hold = (None, w.first) if w.lower is None else w.lower
+    return RadiusSearch(res, a_fail, a_hold, tol, count, windows, (float(lo), float(hi)))
+
+
+# --- a scenario's dither size -----------------------------------------------------------------
+
+class ScenarioLandscape:
+    """What a scenario asks the landscape to examine: its field psi, the dither size and how
+    to rebuild the dither at another size (what ``esdi landscape`` and the sweep figures
+    share, so that both search the same windows).
+
+    * 2-D (Section 4): M is the curve the mass traces, (mu/m) M (eq. 24, ``base``); the
+      ``size`` is the disk radius a of that curve (its extent) for a disk, else a scale
+      factor of M (1 = the scenario's curve); :meth:`manifold_for` scales ``base``.
+      Dither scales s of :func:`esdi_ros.core.simulate.run_batch` (the curve s u) are the
+      sizes s * ``size``.
+    * 1-D (Section 3): the size is the dither amplitude a of eq. (6a) (psi_bar_a, eq. 15).
+
+    ``region``: 2-D (X0, X1, Y0, Y1) or 1-D (T0, T1) (default :func:`default_region` in
+    2-D; in 1-D the interval holding theta_hat(0) and psi's maximizer, widened by
+    max(a, |theta_hat(0) - theta*| / 4)); ``grid`` points per axis (default 201 in 2-D,
+    801 in 1-D); ``method`` as in :func:`psi_bar_grid`."""
+
+    def __init__(self, sc, region=None, grid=None, method: str = 'auto'):
+        self.sc = sc
+        self.field = sc.field()
+        self.dim = self.field.dim
+        if self.dim == 1:                   # the classical graph (Section 3): a dither amplitude
+            c = sc.node('es_controller')
+            self.size = float(c['amplitude'])
+            self.size_name = 'amplitude a'
+            self.start = np.array([c['theta_hat0']])
+            self.decaying = bool(c['amplitude_decay'])
+            self.manifold = self.base = None
+            self.ratio = 1.0
+            self.is_disk = False
         else:
-            a_fail = mid
-    return RadiusSearch(res, a_fail, a_hold, tol, count)
+            m = sc.manifold()
+            self.ratio = sc.mass_ratio()
+            self.base = sc.traced_manifold()                                   # eq. (24)
+            self.manifold = self.base
+            self.is_disk = m.kind == 'disk'
+            self.size = float(self.base.extent) if self.is_disk else 1.0
+            self.size_name = 'disk radius a' if self.is_disk else 'scale factor of M'
+            self.start = np.asarray(sc.node('plant')['initial_position'], float)
+            self.decaying = False
+        self.grid = _check_grid(grid) if grid is not None else (801 if self.dim == 1 else 201)
+        self.method = method
+        self.region = self._region(region)
+
+    def _region(self, vals):
+        star = self.field.global_maximizer()
+        if self.dim == 1:
+            if vals is None:
+                m = max(self.size, 0.25 * abs(self.start[0] - star[0]))
+                return (min(self.start[0], star[0]) - m, max(self.start[0], star[0]) + m)
+            if len(vals) != 2:
+                raise ParameterError(f'region = {" ".join(f"{v:g}" for v in vals)}: a 1-D scenario '
+                                     'needs two values T0 T1', 'region')
+            return tuple(vals)
+        if vals is None:
+            return default_region(self.field, self.manifold, self.start)
+        if len(vals) != 4:
+            raise ParameterError(f'region = {" ".join(f"{v:g}" for v in vals)}: a 2-D scenario needs '
+                                 'four values X0 X1 Y0 Y1', 'region')
+        return Region(*vals)
+
+    def manifold_for(self, size):
+        """The traced curve at dither size ``size`` (2-D only)."""
+        return self.base.scaled(size / self.size)
+
+    def analyze(self, size=None) -> Landscape:
+        """:func:`analyze` (2-D) or :func:`analyze_1d` at ``size`` (default the scenario's)."""
+        size = self.size if size is None else size
+        if self.dim == 1:
+            return analyze_1d(self.field, size, self.region, self.grid)
+        return analyze(self.field, self.manifold_for(size), self.region, self.grid, self.method)
+
+    def holds(self, size) -> bool:
+        return self.analyze(size).holds
+
+    def windows(self, lo=None, hi=None, scan: int = 16, tol: float = 1e-3) -> RadiusSearch:
+        """:func:`min_radius` over the sizes [lo, hi] (default 2/scan .. 2 times the
+        scenario's size): every window in which the conditions hold."""
+        scan = _check_scan(scan)
+        lo = 2 * self.size / scan if lo is None else lo
+        hi = 2 * self.size if hi is None else hi
+        return min_radius(self.holds, lo, hi, scan, tol)
 
 
 # --- the map for RViz / Foxglove --------------------------------------------------------------
