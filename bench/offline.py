@@ -98,19 +98,17 @@ def _bare(k0, k1, h, x, pc, hp_decay, fkind, fp, lp, kw, cr, ci):
     trajectory's psi, force, plant step and filter step (the compiled kernels)."""
     gain = lp[4]
     for k in range(k0, k1):
-        t1, t2, t3, t4 = dither_terms(lp, kw, cr, ci, k * h, (k + 1) * h)
+        t1, t2, t3, t4 = compiled.dither_terms(lp, kw, cr, ci, k * h, (k + 1) * h)
         for b in range(x.shape[0]):
             q1, q2, v1, v2, eta = x[b, 0], x[b, 1], x[b, 2], x[b, 3], x[b, 4]
-            y = psi(fkind, fp, q1, q2)
-            f1, f2 = force(t1, t2, t3, t4, gain, y - eta, 1.0)
-            q1, q2, v1, v2 = plant_step(q1, q2, v1, v2, f1, f2, pc)
-            x[b, 0], x[b, 1], x[b, 2], x[b, 3], x[b, 4] = q1, q2, v1, v2, highpass_step(eta, y, hp_decay)
+            y = compiled.psi(fkind, fp, q1, q2)
+            f1, f2 = compiled.force(t1, t2, t3, t4, gain, y - eta, 1.0)
+            q1, q2, v1, v2 = compiled.plant_step(q1, q2, v1, v2, f1, f2, pc)
+            x[b, 0], x[b, 1], x[b, 2], x[b, 3], x[b, 4] = q1, q2, v1, v2, compiled.highpass_step(eta, y, hp_decay)
 
 
 def bare_kernel():
     from numba import njit
-    scope = {name: getattr(compiled, name) for name in ('dither_terms', 'psi', 'force', 'plant_step', 'highpass_step')}
-    globals().update(scope)
     return njit(nogil=True)(_bare)
 
 

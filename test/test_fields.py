@@ -1,5 +1,5 @@
 """Signal fields (esdi_ros.core.fields): values of eqs. (18) and (36), gradients against
-finite differences, maximizers, the scalar path psi_point, and bad parameters."""
+finite differences, maximizers, the scalar call psi_point, and bad parameters."""
 import numpy as np
 import pytest
 
@@ -58,13 +58,12 @@ def test_gradient_matches_central_differences(name):
 
 @pytest.mark.parametrize('name', FIELDS)
 def test_psi_point_equals_psi(name):
-    # psi_point does the arithmetic of psi in scalar form (math instead of numpy): equal to
-    # a few ulp (math.cos / numpy cos differ by <= 1 ulp), tolerance 1e-14 relative.
+    # psi_point is one call of the kernel psi, psi an array map of it: the same bits
     f = FIELDS[name]
     for q in _points(f, 50):
         value = f.psi_point(tuple(q))
         assert isinstance(value, float)
-        assert value == pytest.approx(float(f.psi(q)), rel=1e-14, abs=1e-300)
+        assert value == float(f.psi(q))
 
 
 def test_global_maximizers():

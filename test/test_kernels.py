@@ -1,6 +1,7 @@
 """The kernels of esdi_ros.core.kernels: each against the formula it replaces, interpreted ==
-compiled bit for bit (what makes a lockstep run of the graph equal ``esdi simulate``), and
-the compile cache shared by processes that start together."""
+compiled bit for bit (what makes a lockstep run of the graph equal ``esdi simulate``; the
+loops: test_simulate.py), the compile cache shared by processes that start together, and
+nodes that never load the compiler."""
 import json
 import math
 import os
@@ -10,7 +11,7 @@ import sys
 import numpy as np
 import pytest
 
-from esdi_ros.core import compiled, digital, fields, kernels, manifolds, scenario, simulate as sim
+from esdi_ros.core import compiled, digital, fields, kernels, manifolds
 from esdi_ros.core.sensor import SensorNoise
 
 from conftest import CONFIG
@@ -164,27 +165,6 @@ def test_step_kernels_interpreted_equal_compiled():
         _check_equal('siso_output', (v[0], v[1]), (v[0], v[1]))
         _check_equal('es_theta', (abs(v[0]) * 100, v[1], v[2], 0.01), (abs(v[0]) * 100, v[1], v[2], 0.01))
         _check_equal('es_step', (abs(v[0]) * 100, *v[1:5], ec), (abs(v[0]) * 100, *v[1:5], eca))
-
-
-@pytest.mark.parametrize('config,overrides', [
-    ('fig4_disk_a1.yaml', []),
-    ('fig4_disk_a1.yaml', ['sensor.noise_std=0.05', 'controller.hold_average=false']),
-    ('star_example.yaml', ['plant.mass=1.3']),
-    ('ellipse_example.yaml', []),
-    ('fig3_decay.yaml', []),
-    ('fig2_a04.yaml', []),
-])
-def test_loops_interpreted_equal_compiled(config, overrides):
-    # the loop kernels run interpreted (per_node: the nodes' calls, one by one) and compiled
-    sc = scenario.load(CONFIG / config).with_overrides(overrides)
-    duration = min(sc.duration, 3000 * sc.h)
-    py = sim.run_digital(sc, duration=duration, per_node=True)
-    c = sim.run_digital(sc, duration=duration)
-    assert py.data.keys() == c.data.keys()
-    for name in py.data:
-        np.testing.assert_array_equal(py.data[name], c.data[name], err_msg=name)
-    for name in py.final:
-        np.testing.assert_array_equal(py.final[name], c.final[name], err_msg=name)
 
 
 # --- the compile cache ------------------------------------------------------------------------

@@ -1,7 +1,7 @@
-"""The offline simulator's reports and its fast loops (esdi_ros.core.simulate).
+"""The offline simulator's reports and its loops (esdi_ros.core.simulate).
 
-* the fast digital loops (vectorized dither terms, scalar psi) compute what the node
-  functions compute one call per sample (``per_node=True``), to rounding;
+* the compiled loop kernels compute what the same kernels compute interpreted, one call
+  per sample as the nodes make them (``per_node=True``), bit for bit;
 * orbit_summary on a synthetic circle whose centre and radius are known;
 * a batch run equals the single runs it batches, over initial positions and over scales.
 """
@@ -13,18 +13,10 @@ from esdi_ros.core.errors import ParameterError
 
 from conftest import CONFIG
 
-# Rounding tolerance of the fast loop against the per-node loop, relative to the size of
-# each signal (max(1, max |x|)): both do the same IEEE operations except psi (math.cos /
-# math.exp against numpy's, <= 1 ulp) and the vectorized evaluation of the dither terms.
-# The loop is contracting (damped plant, stable orbit), so a 1-ulp difference stays at the
-# 1e-14 level; 1e-12 leaves two orders of margin and fails on any real change.
-ROUNDING = 1e-12
-
-
 def _close(fast, ref, name):
-    scale = max(1.0, float(np.max(np.abs(ref))))
-    err = float(np.max(np.abs(np.asarray(fast) - np.asarray(ref))))
-    assert err <= ROUNDING * scale, f'{name}: fast and per-node loops differ by {err:.3g}'
+    """Bit for bit: the compiled and the interpreted kernels do the same IEEE operations in
+    the same order with the same C library's cos/sin/exp (esdi_ros.core.kernels)."""
+    np.testing.assert_array_equal(np.asarray(fast), np.asarray(ref), err_msg=f'{name}: compiled and interpreted differ')
 
 
 SOURCE_SEEKING_CASES = {
@@ -39,7 +31,7 @@ SOURCE_SEEKING_CASES = {
 
 
 @pytest.mark.parametrize('case', SOURCE_SEEKING_CASES)
-def test_fast_source_seeking_loop_equals_per_node_loop(case):
+def test_compiled_source_seeking_loop_equals_the_interpreted_one(case):
     name, sets = SOURCE_SEEKING_CASES[case]
     sc = scenario.load(CONFIG / name, sets)
     fast = sim.run_digital(sc, duration=15.0)
@@ -54,7 +46,7 @@ def test_fast_source_seeking_loop_equals_per_node_loop(case):
 
 
 @pytest.mark.parametrize('name', ['fig2_a07.yaml', 'fig3_decay.yaml'])
-def test_fast_classical_loop_equals_per_node_loop(name):
+def test_compiled_classical_loop_equals_the_interpreted_one(name):
     sc = scenario.load(CONFIG / name)
     fast = sim.run_digital(sc, duration=2000.0)       # 20000 samples, 3 dither periods
     ref = sim.run_digital(sc, duration=2000.0, per_node=True)

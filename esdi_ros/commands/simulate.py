@@ -26,7 +26,7 @@ def add_arguments(p):
     p.add_argument('--json', action='store_true', help='print the report as JSON')
     p.add_argument('--bag', metavar='PATH', help='digital model: also write the run as a rosbag2 bag (MCAP), '
                    'the same topics, types and time stamps as a lockstep run of the node graph records')
-    batch = p.add_argument_group('batch mode (source seeking; vectorized over the batch)')
+    batch = p.add_argument_group('batch mode (source seeking; many trajectories, compiled, in threads)')
     batch.add_argument('--grid', nargs=5, type=float, metavar=('X0', 'X1', 'Y0', 'Y1', 'N'),
                        help='basin map: N x N initial positions on [X0, X1] x [Y0, Y1]')
     batch.add_argument('--scales', nargs=3, type=float, metavar=('S0', 'S1', 'N'),

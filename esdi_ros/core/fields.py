@@ -1,4 +1,4 @@
-"""Signal fields psi with value and gradient, vectorized over points.
+"""Signal fields psi with value and gradient, over arrays of points.
 
 A field maps points ``q`` of shape ``(..., dim)`` to ``psi(q)`` of shape ``(...)``
 and ``grad(q)`` of shape ``(..., dim)``; the formulas are the kernels

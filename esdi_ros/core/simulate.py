@@ -1,11 +1,13 @@
 """The offline simulator: the nodes' digital loop without ROS, and the continuous model.
 
-* :func:`run_digital`     the digital loop of :mod:`esdi_ros.core.digital`, step for
-                          step what the node graph computes (same functions, same order)
+* :func:`run_digital`     the digital loop: the loop kernel of :mod:`esdi_ros.core.kernels`,
+                          compiled; step for step what the node graph computes (the same
+                          kernels in the same order: the same bits)
 * :func:`run_continuous`  the continuous-time model (eq. 25 or eq. 6) with solve_ivp
 * :func:`run_averaged`    the averaged system (eq. 33 or eq. 16)
-* :func:`run_batch`       the digital loop vectorized over a batch of initial positions
-                          and/or dither scales (e.g. a basin map), with a progress bar
+* :func:`run_batch`       the digital loop for a batch of initial positions and/or dither
+                          scales (e.g. a basin map), compiled, in threads, with a progress
+                          bar (on Dask: :mod:`esdi_ros.sweeps`)
 
 Every run returns a :class:`Trajectory` whose arrays are indexed by the sample k
 (t_k = k h, k = 0 .. N-1: the messages the graph publishes), plus the state after
