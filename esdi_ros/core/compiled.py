@@ -65,13 +65,6 @@ SIGNATURES = {
     'ss_batch': void(i8, i8, f8, i8, A2, A1, A1, A2, A1, f8, i8, A1, A1, A1, A1, A1, A2),
 }
 
-#: the kernels that loop (over samples or points); every other kernel is inlined into its callers
-LOOPS = {'psi_points', 'grad_points', 'series_points', 'forces', 'dither_terms_points', 'es_thetas',
-         'ss_run', 'es_run', 'ss_batch'}
-
-#: inline the step kernels into the loops at numba's IR level (else LLVM decides)
-INLINE = False
-
 #: seconds the last import spent compiling or loading (waiting for the lock included)
 load_seconds = 0.0
 
@@ -105,8 +98,7 @@ def _build(key: str) -> dict:
         py = getattr(kernels, name)
         fn = pytypes.FunctionType(py.__code__, scope, name, py.__defaults__, py.__closure__)
         fn.__qualname__, fn.__module__, fn.__doc__ = f'{name}_{key}', kernels.__name__, py.__doc__
-        inline = 'always' if INLINE and name not in LOOPS else 'never'
-        scope[name] = out[name] = njit(signature, cache=True, nogil=True, fastmath=False, inline=inline)(fn)
+        scope[name] = out[name] = njit(signature, cache=True, nogil=True, fastmath=False)(fn)
     return out
 
 

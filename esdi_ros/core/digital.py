@@ -1,4 +1,4 @@
-"""The digital loop that the nodes run, one pure function per node and step.
+"""The digital loop that the nodes run: the parameters of each node's step.
 
 Sample period h; at t_k = k h:
 
