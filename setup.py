@@ -25,6 +25,12 @@ EXECUTABLES = {
     'esdi': 'esdi_ros.cli',
 }
 
+#: the third-party distributions the package imports at run time (PyPI names)
+INSTALL_REQUIRES = ['setuptools', 'numpy', 'scipy', 'numba', 'distributed', 'PyYAML', 'matplotlib', 'pillow', 'tqdm',
+                    'mcap', 'mcap-ros2-support', 'zstandard', 'lz4']
+#: the ROS 2 Jazzy wheels that provide rclpy and the message packages (requirements.txt)
+ROS_WHEELS = ['ros-jazzy-rclpy[fastrtps]', 'ros-jazzy-common-interfaces']
+
 setup(
     name=PACKAGE,
     version='0.1.0',
@@ -33,8 +39,15 @@ setup(
         ('share/ament_index/resource_index/packages', ['resource/' + PACKAGE]),
         ('share/' + PACKAGE, ['package.xml']),
         ('share/' + PACKAGE + '/config', sorted(glob('config/*.yaml'))),
+        ('share/' + PACKAGE + '/config/maps', sorted(f for f in glob('config/maps/*') if not f.endswith('.py'))),
+        ('share/' + PACKAGE + '/launch', sorted(glob('launch/*.launch.yaml'))),
     ],
-    install_requires=['setuptools', 'numpy', 'scipy', 'PyYAML', 'matplotlib', 'tqdm', 'mcap'],
+    # What the package imports at run time (test/test_packaging.py checks it against the imports,
+    # requirements.txt and package.xml); zstandard and lz4: mcap's chunk compression (core/bag.py).
+    install_requires=INSTALL_REQUIRES,
+    # The ROS 2 Python packages (rclpy, the message packages) as the PyPI wheels; a ROS install
+    # (apt, colcon) has them already, so they are not forced on a plain `pip install .`.
+    extras_require={'ros': ROS_WHEELS},
     zip_safe=True,
     maintainer='esdi_ros developers',
     maintainer_email='esdi@example.org',

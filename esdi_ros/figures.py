@@ -20,7 +20,9 @@ can compare them with the simulator.
 """
 from __future__ import annotations
 
+import os
 import pathlib
+import sys
 
 import numpy as np
 from numpy.polynomial import polynomial as P
@@ -28,7 +30,23 @@ from numpy.polynomial import polynomial as P
 from .core import averaging, landscape, scenario, simulate as sim
 from .core.errors import ParameterError
 
-CONFIG = pathlib.Path(__file__).resolve().parents[1] / 'config'
+
+
+def config_dir() -> pathlib.Path:
+    """The shipped scenario files: ``config/`` of a source tree (or an editable install),
+    else the installed data files ``<prefix>/share/esdi_ros/config`` (setup.py data_files)
+    of a pip install (prefix = the venv) or a colcon install (prefix = install/esdi_ros)."""
+    here = pathlib.Path(__file__).resolve()
+    prefixes = [here.parents[4]] if len(here.parents) > 4 else []   # <prefix>/lib/pythonX.Y/site-packages/esdi_ros
+    prefixes += [pathlib.Path(sys.prefix)] + [pathlib.Path(p) for p in os.environ.get('AMENT_PREFIX_PATH', '').split(
+        os.pathsep) if p]
+    for d in [here.parents[1] / 'config'] + [p / 'share' / 'esdi_ros' / 'config' for p in prefixes]:
+        if (d / 'fig4_disk_a1.yaml').is_file():
+            return d
+    return here.parents[1] / 'config'
+
+
+CONFIG = config_dir()
 #: the Section 3.3 scenarios and the Section 4.3 scenarios
 FIG2 = {0.4: 'fig2_a04.yaml', 0.7: 'fig2_a07.yaml'}
 FIG3 = 'fig3_decay.yaml'

@@ -46,9 +46,12 @@ then, once they have exited, those with one (the recorder), which so receive eve
 message the others sent (inside one process the container keeps that order).  If any
 process exits before the plant has finished, or the plant fails, or the launcher gets
 Ctrl-C / SIGTERM, the same stop sequence runs at once; if the launcher itself is killed,
-each process gets SIGTERM from the kernel (PR_SET_PDEATHSIG).  The Fast DDS shared-memory
-files (``/dev/shm/fastrtps_*``) that a SIGKILLed process owned are removed unless another
-process still uses them (see :func:`owned_shm`).  The result names the node that failed
+each process gets SIGTERM from the kernel (PR_SET_PDEATHSIG).  When a process was killed
+(or died of a signal), the Fast DDS shared-memory files (``/dev/shm/fastrtps_*``) that any
+process of the run owned and left are removed unless another process still uses them (see
+:func:`owned_shm`; :func:`kill_and_clean` does the same for one process).  The SIGINT and
+SIGTERM handlers are installed whatever the launcher inherited (SIGINT ignored: a
+background job of a shell without job control).  The result names the node that failed
 (from its ``error`` event; a composed process that died without one is named with its
 nodes), its error and its log.
 """
@@ -211,11 +214,13 @@ def discovery_range(value=None, env=None) -> str:
 #
 # Fast DDS's shared-memory transport keeps, per participant, a segment
 # /dev/shm/fastrtps_<id> and, per listening port, /dev/shm/fastrtps_port<N>, each with a
-# lock file <name>_el that the owner holds open.  SIGINT/SIGTERM clean them up; SIGKILL
-# leaves them.  The launcher removes only what the killed process owned (it held the
-# _el open): its own segment, and port files of the run's domain (ports 7400 + 250 d ..
-# 7400 + 250 d + 249, used by no one else), and only when no live process maps or opens
-# them.  Port files outside the domain's range (shared with other domains) are left.
+# lock file <name>_el that the owner holds open, and per port a named mutex
+# /dev/shm/sem.fastrtps_port<N>_mutex.  SIGINT/SIGTERM clean them up; SIGKILL leaves them
+# (0.5 MB a participant).  The launcher removes only what the killed process owned (it held
+# the _el open): its own segment, and port files and mutexes of the run's domain (ports
+# 7400 + 250 d .. 7400 + 250 d + 249, used by no one else), and only when no live process
+# maps or opens them.  Port files outside the domain's range (e.g. 7000 + participant index,
+# which processes of different domains share) are left.
 
 def shm_files(pid: int) -> set:
     """/dev/shm/fastrtps_* lock files (``_el``) that process ``pid`` holds open: the
@@ -258,10 +263,11 @@ def _users(files: set) -> set:
     return used
 
 
-def owned_shm(locks: set, domain_id: int) -> set:
+def owned_shm(locks: set, domain_id: int | None) -> set:
     """The files behind the ``_el`` locks a process held: its segment, and its ports of
-    ``domain_id`` (module comment)."""
-    lo = 7400 + 250 * domain_id
+    ``domain_id`` with their mutexes (module comment); ``None``: the ports of whichever
+    domain (>= 7400: not the shared ones)."""
+    lo, hi = (7400, 65536) if domain_id is None else (7400 + 250 * domain_id, 7650 + 250 * domain_id)
     out = set()
     for lock in locks:
         base = lock[:-3]
@@ -271,15 +277,16 @@ def owned_shm(locks: set, domain_id: int) -> set:
                 port = int(name[4:])
             except ValueError:
                 continue
-            if not lo <= port < lo + 250:
+            if not lo <= port < hi:
                 continue
+            out.add(os.path.join(os.path.dirname(base), f'sem.fastrtps_port{port}_mutex'))
         out |= {base, lock}
     return out
 
 
 def remove_stale_shm(files: set) -> list:
     """Remove those of ``files`` that exist and that no live process uses."""
-    cand = {f for f in files if f.startswith('/dev/shm/fastrtps_') and os.path.exists(f)}
+    cand = {f for f in files if f.startswith(('/dev/shm/fastrtps_', '/dev/shm/sem.fastrtps_')) and os.path.exists(f)}
     removed = []
     for f in sorted(cand - _users(cand)):
         try:
@@ -288,6 +295,34 @@ def remove_stale_shm(files: set) -> list:
         except OSError:
             pass
     return removed
+
+
+def kill_and_clean(proc, domain_id: int | None = None, timeout: float = 10.0) -> list:
+    """SIGKILL ``proc`` (a Popen or a pid), wait for it, and remove the Fast DDS
+    shared-memory files it owned that no live process uses (what the launcher does for a
+    node it had to kill); returns the files removed."""
+    pid = getattr(proc, 'pid', proc)
+    locks = shm_files(pid)
+    try:
+        os.kill(pid, signal.SIGKILL)
+    except ProcessLookupError:
+        pass
+    if hasattr(proc, 'wait'):
+        proc.wait(timeout)
+    else:
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline and process_running(pid):
+            time.sleep(0.02)
+    return remove_stale_shm(owned_shm(locks, domain_id))
+
+
+def process_running(pid: int) -> bool:
+    """``pid`` exists and is no zombie."""
+    try:
+        with open(f'/proc/{pid}/stat') as fh:
+            return fh.read().rsplit(')', 1)[1].split()[0] != 'Z'
+    except OSError:
+        return False
 
 
 # --- composition ------------------------------------------------------------------------------
@@ -713,19 +748,29 @@ class Graph:
                     self.stop_log[n].setdefault('exited', time.monotonic())
 
     def _clean_shm(self) -> list:
+        """Once every process has ended: remove the shared-memory files any of them owned that
+        are still there and unused.  A killed process leaves its own; and the port files of
+        the others, although they exit cleanly, when the killed one still had them open (Fast
+        DDS then counts a user that never leaves, and keeps the file)."""
+        if not any(p.returncode is not None and p.returncode < 0 and p.returncode not in (-signal.SIGINT, -signal.SIGTERM)
+                   for p in self.procs.values()):
+            return []
         files = set()
-        for n, p in self.procs.items():
-            if p.returncode is not None and p.returncode < 0 and p.returncode not in (-signal.SIGINT, -signal.SIGTERM):
-                files |= owned_shm(self.shm.get(n, set()), self.domain_id)
+        for n in self.procs:
+            files |= owned_shm(self.shm.get(n, set()), self.domain_id)
         return remove_stale_shm(files) if files else []
 
     # -- all in one ---------------------------------------------------------------------------------------
     def run(self) -> RunResult:
-        old = None
+        old = {}
         if threading.current_thread() is threading.main_thread():
             def on_term(signum, frame):
                 raise _Terminated()
-            old = signal.signal(signal.SIGTERM, on_term)
+            # installed whatever was inherited (as ros2 launch does): a shell that starts esdi run
+            # in the background without job control sets SIGINT to "ignore"; the nodes, started
+            # after this, then get SIGINT's default back (exec resets handled signals)
+            old = {signal.SIGTERM: signal.signal(signal.SIGTERM, on_term),
+                   signal.SIGINT: signal.signal(signal.SIGINT, signal.default_int_handler)}
         try:
             try:
                 self.start()
@@ -734,8 +779,8 @@ class Graph:
                 raise
             return self.wait()
         finally:
-            if old is not None:
-                signal.signal(signal.SIGTERM, old)
+            for sig, handler in old.items():
+                signal.signal(sig, signal.SIG_DFL if handler is None else handler)
 
     def __enter__(self):
         return self

@@ -23,6 +23,8 @@ import math
 import re
 import time
 
+import numpy as np
+
 from .core.errors import EsdiError, ParameterError
 from .core.simulate import BatchProblem, BatchResult, batch_problem, chunk_bounds, ORBIT_PERIODS
 
@@ -117,11 +119,12 @@ def run_batch_dask(sc, initial_positions=None, scales=None, duration: float | No
                              'chunk')
     if cluster is None:
         with Cluster(workers, scheduler) as own:
-            return _sweep(problem, own, chunk, progress)
-    return _sweep(problem, cluster, chunk, progress)
+            return _sweep(problem, own, chunk, progress, sc.field().outside_message)
+    return _sweep(problem, cluster, chunk, progress, sc.field().outside_message)
 
 
-def _sweep(problem: BatchProblem, cl: Cluster, chunk: int | None, progress: bool) -> BatchResult:
+def _sweep(problem: BatchProblem, cl: Cluster, chunk: int | None, progress: bool,
+           outside_message) -> BatchResult:
     from distributed import as_completed
     client = cl.client
     n_workers = max(1, cl.size)
@@ -146,4 +149,5 @@ def _sweep(problem: BatchProblem, cl: Cluster, chunk: int | None, progress: bool
         if bar is not None:
             bar.close()
     seconds = time.perf_counter() - t0
+    problem.check_domain(np.concatenate([st.x for st in states]), outside_message)
     return problem.result(states, seconds)

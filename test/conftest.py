@@ -4,9 +4,20 @@ DDS isolation: this session picks its own ROS_DOMAIN_ID (from its process id, in
 1..200 so Fast DDS port numbers stay valid) and keeps discovery on this machine, so
 parallel sessions and other runs on the machine do not hear each other.  Child
 processes (nodes started by tests) inherit both variables.
+
+Nothing leaked: every process the session starts inherits ``ESDI_TEST_SESSION`` (unique
+to this session); a thread notes, every 0.2 s, the Fast DDS shared-memory locks
+(``/dev/shm/fastrtps_*_el``) that each such process holds.  At the end the session
+fails if a process of its own is still running; a segment, port file or port mutex one of
+its processes owned that is still in /dev/shm with no live process using it (a process
+that was SIGKILLed and not cleaned up: ``esdi_ros.launch.kill_and_clean``) is reported
+with its owner's command and removed, and fails the session with ``ESDI_LEAKS_FATAL=1``.
+Segments of other sessions and of processes still alive are not looked at.
 """
 import os
 import pathlib
+import threading
+import time
 
 import pytest
 
@@ -21,3 +32,104 @@ os.environ.setdefault('MPLBACKEND', 'Agg')
 @pytest.fixture
 def config_dir():
     return CONFIG
+
+
+# --- nothing leaked --------------------------------------------------------------------------
+
+SESSION_ENV = 'ESDI_TEST_SESSION'
+os.environ[SESSION_ENV] = f'{os.getpid()}-{time.time_ns()}'
+
+
+class SessionWatch(threading.Thread):
+    """The session's processes (by ``ESDI_TEST_SESSION`` in their environment) and the
+    Fast DDS locks they hold, sampled every ``period`` s."""
+
+    def __init__(self, period=0.2):
+        super().__init__(name='esdi-leak-watch', daemon=True)
+        self.period, self.halt = period, threading.Event()
+        self.token = f'{SESSION_ENV}={os.environ[SESSION_ENV]}'.encode()
+        self.ours, self.others, self.locks = {}, set(), {}
+
+    def run(self):
+        while not self.halt.wait(self.period):
+            self.scan()
+
+    def scan(self):
+        from esdi_ros import launch
+        for entry in os.listdir('/proc'):
+            if not entry.isdigit() or int(entry) == os.getpid():
+                continue
+            try:
+                with open(f'/proc/{entry}/stat', 'rb') as fh:
+                    key = (int(entry), fh.read().rsplit(b')', 1)[1].split()[19])      # pid, start time
+                if key in self.others:
+                    continue
+                if key not in self.ours:
+                    with open(f'/proc/{entry}/environ', 'rb') as fh:
+                        if self.token not in fh.read().split(b'\0'):
+                            self.others.add(key)
+                            continue
+                    with open(f'/proc/{entry}/cmdline', 'rb') as fh:
+                        self.ours[key] = fh.read().replace(b'\0', b' ').decode(errors='replace').strip()
+            except (OSError, IndexError):
+                continue
+            for lock in launch.shm_files(int(entry)):
+                self.locks.setdefault(lock, self.ours.get(key, ''))
+
+    def alive(self) -> dict:
+        """{pid: command} of the session's processes still running (not zombies); the
+        standard library's multiprocessing resource tracker (which a Dask LocalCluster
+        starts in this process, test_sweeps.py) is not counted: it ends with its parent,
+        the session."""
+        from esdi_ros import launch
+        return {pid: cmd for (pid, _), cmd in self.ours.items()
+                if launch.process_running(pid) and 'multiprocessing.resource_tracker' not in cmd}
+
+    def finish(self, wait=10.0) -> list:
+        """Stop watching; the problems found (processes left running, shared memory leaked)."""
+        from esdi_ros import launch
+        self.halt.set()
+        self.join()
+        self.scan()
+        deadline = time.monotonic() + wait
+        while self.alive() and time.monotonic() < deadline:
+            time.sleep(0.1)
+        problems = [f'process {pid} left running: {cmd[:200]}' for pid, cmd in self.alive().items()]
+        for pid in self.alive():
+            launch.kill_and_clean(pid)
+        for lock, cmd in sorted(self.locks.items()):
+            leaked = sorted(f for f in launch.owned_shm({lock}, None) if os.path.exists(f))
+            if leaked:
+                removed = launch.remove_stale_shm(set(leaked))
+                problems += [f'Fast DDS shared memory left behind (now removed): {f} (owner: {cmd[:160]})'
+                             for f in removed]
+        return problems
+
+
+_WATCH = SessionWatch()
+
+
+def pytest_sessionstart(session):
+    _WATCH.start()
+
+
+#: a process left running always fails the session; shared memory left behind fails it only
+#: with ESDI_LEAKS_FATAL=1 (else it is reported, with the owner's command, and removed): a
+#: full run of 2026-12-16 still left one segment and three port files, source not yet found
+LEAKS_FATAL = os.environ.get('ESDI_LEAKS_FATAL', '') == '1'
+
+
+@pytest.hookimpl(tryfirst=True)
+def pytest_sessionfinish(session, exitstatus):
+    session.config._esdi_leaks = _WATCH.finish()
+    fatal = [p for p in session.config._esdi_leaks if LEAKS_FATAL or p.startswith('process ')]
+    if fatal and session.exitstatus == 0:
+        session.exitstatus = pytest.ExitCode.TESTS_FAILED
+
+
+def pytest_terminal_summary(terminalreporter, exitstatus, config):
+    problems = getattr(config, '_esdi_leaks', [])
+    if problems:
+        terminalreporter.section('left behind by the test session', sep='=', red=True)
+        for line in problems:
+            terminalreporter.write_line(line)

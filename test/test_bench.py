@@ -103,3 +103,40 @@ def test_graph_bench():
                         ('graph 1 kHz, 2 busy', 1000)):
         v = row(out, label, 7)                        # ... and force_age mean, max (samples)
         assert v[0] == rate and v[1] > 0 and v[2] > 0 and 0 <= v[3] <= 1 and v[5] >= 0 and v[6] >= 0
+
+
+@pytest.mark.ros
+def test_soak_bench():
+    out = run_bench('soak.py', '--steps', 2000, '--minutes', 0.1, '--sample', 1, '--warmup', 2)
+    assert f'ROS_DOMAIN_ID {os.environ["ROS_DOMAIN_ID"]}' in out
+    assert '2000 steps of h = 0.005 s' in out
+    v = row(out, 'run_digital', 5)                     # load s, wall s, compute s, steps/s, peak RSS MB
+    assert v[2] > 0 and v[3] > 0 and v[4] > 0
+    assert 'finite: yes' in out
+    # every process of the graph (the recorder's included) and the launcher, each sampled
+    for name in ('plant', 'sensor', 'highpass', 'controller', 'recorder', 'launcher'):
+        base, last, peak, _growth, samples = row(out, name, 5)[:5]
+        assert 0 < base <= peak and 0 < last <= peak and samples >= 2, name
+    assert row(out, 'goal: largest growth =', 1)
+    steps = 1200                                        # 0.1 min at 200 Hz
+    for topic in ('/position', '/velocity', '/signal', '/eta', '/signal_hp', '/force'):
+        assert row(out, topic, 5)[:5] == [steps, 0, 0, 0, 0], topic     # count, - steps, missing, dup., off grid
+    assert row(out, '/clock', 5)[0] in (steps, steps + 1)
+    assert 'complete: yes' in out
+
+
+def test_soak_complete_counts():
+    """The soak's completeness rule: one message per step on every topic, /clock may
+    have the plant's final t_N too; a lost or an extra message fails."""
+    sys.path.insert(0, str(ROOT / 'bench'))
+    try:
+        import soak
+    finally:
+        sys.path.remove(str(ROOT / 'bench'))
+    assert soak.complete({'/clock': 11, '/position': 10}, 10)
+    assert soak.complete({'/clock': 10, '/position': 10}, 10)
+    assert not soak.complete({'/clock': 11, '/position': 9}, 10)
+    assert not soak.complete({'/clock': 10, '/position': 11}, 10)
+    assert not soak.complete({}, 10)
+    assert soak.growth_rows({'p': [(0.0, 1000), (5.0, 2000), (10.0, 2100)]}, 5.0) == \
+        [('p', 2000 / 1024, 2100 / 1024, 2100 / 1024, 0.05, 3)]

@@ -152,11 +152,7 @@ def test_compositions_are_bit_identical(tmp_path, path, sets):
 # --- failures and stops --------------------------------------------------------------------------
 
 def _alive(pid: int) -> bool:
-    try:
-        with open(f'/proc/{pid}/stat') as fh:
-            return fh.read().rsplit(')', 1)[1].split()[0] != 'Z'
-    except OSError:
-        return False
+    return launch.process_running(pid)
 
 
 def _start(tmp_path, *args, duration='200.0'):
@@ -188,7 +184,7 @@ def test_killed_composed_process_is_named_and_nothing_is_left(tmp_path):
         out, err = p.communicate(timeout=60)
     finally:
         if p.poll() is None:
-            os.killpg(p.pid, signal.SIGKILL)
+            launch.kill_and_clean(p)
     assert p.returncode == 1, err
     assert "process 'highpass+controller' (nodes highpass, controller) was killed by SIGKILL at step" in err, err
     assert not any(_alive(pid) for pid in info['pids'].values())
@@ -205,10 +201,10 @@ def test_failing_node_inside_a_composed_process_is_named(tmp_path):
         out, err = p.communicate(timeout=60)
     finally:
         if p.poll() is None:
-            os.killpg(p.pid, signal.SIGKILL)
+            launch.kill_and_clean(p)
         for pid in info['pids'].values():
             if _alive(pid):
-                os.kill(pid, signal.SIGKILL)
+                launch.kill_and_clean(pid)
     assert p.returncode == 1, err
     assert "node 'plant' (in process 'plant+sensor' with sensor) failed at step" in err, err
     assert "no force for step" in err and "waiting for node 'controller'" in err, err
@@ -225,7 +221,7 @@ def test_sigint_finishes_the_bag_of_a_single_process_run(tmp_path):
         out, err = p.communicate(timeout=60)
     finally:
         if p.poll() is None:
-            os.killpg(p.pid, signal.SIGKILL)
+            launch.kill_and_clean(p)
     assert p.returncode == 130, err
     assert list(info['processes']) == ['sensor+highpass+controller+recorder+plant']
     run = recording.read_run(bag)

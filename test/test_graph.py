@@ -134,6 +134,23 @@ def test_tick_statistics():
     assert tick_statistics([], 0.005, 0)['late_steps'] == 0
 
 
+def test_running_stats_equal_numpy_in_constant_memory():
+    """The plant's realtime bookkeeping (stepping.RunningStats, one per lags, ages,
+    latencies) gives numpy's count, mean, std, max and the count above its threshold of
+    the values it was fed, and keeps no list of them (a list per step grew the plant's
+    memory with the run's length: bench/soak.py)."""
+    from esdi_ros.nodes.stepping import RunningStats
+    x = np.random.default_rng(3).exponential(0.002, 100_000)
+    r = RunningStats(threshold=0.0025)
+    for v in x:
+        r.add(float(v))
+    assert r.n == x.size and r.above == int(np.sum(x > 0.0025)) and r.max == x.max() and r.last == x[-1]
+    assert r.mean == pytest.approx(x.mean(), rel=1e-12) and r.std == pytest.approx(x.std(), rel=1e-9)
+    assert not hasattr(r, '__dict__') and all(not isinstance(getattr(r, a), list) for a in RunningStats.__slots__)
+    empty = RunningStats()
+    assert (empty.n, empty.std, empty.mean, empty.above) == (0, 0.0, 0.0, 0)
+
+
 def test_progress_bar_counts_to_the_last_step(config_dir, tmp_path):
     """The launcher's progress display (tqdm, fed by the plant's progress lines) ends at N."""
     import io

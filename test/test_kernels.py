@@ -18,6 +18,18 @@ from conftest import CONFIG
 
 RNG = np.random.default_rng(20261216)
 
+
+def _grid_field():
+    """A ``grid`` field (issue 12): eq. (36) plus a tilt sampled every 0.1 m on [-5, 5]^2,
+    outside: clamp (the interpreted == compiled tests draw points beyond the grid too)."""
+    import tempfile
+    x = np.linspace(-5.0, 5.0, 101)
+    X, Y = np.meshgrid(x, x)
+    path = os.path.join(tempfile.mkdtemp(prefix='esdi-kernels-'), 'grid.npy')
+    np.save(path, fields.PaperField2D().psi(np.stack([X, Y], -1)) + 0.05 * X - 0.02 * Y)
+    return fields.GridField(file=path, origin=(-5.0, -5.0), resolution=0.1, outside='clamp')
+
+
 FIELDS = {
     'paper_eq36': fields.PaperField2D(),
     'paper_eq36 (other constants)': fields.PaperField2D(5.0, -1.5, 2.0, 3.0),
@@ -25,6 +37,7 @@ FIELDS = {
     'gaussians 1-D': fields.Gaussians((1.0, 0.7), ((0.0,), (2.5,)), (0.6, 1.1)),
     'polynomial (eq. 18)': fields.Polynomial1D(),
     'polynomial degree 6': fields.Polynomial1D((1.0, -2.0, 0.5, 0.3, -0.2, 0.01, -0.05)),
+    'grid (bicubic spline, clamp)': _grid_field(),
 }
 
 MANIFOLDS = {
@@ -49,6 +62,12 @@ def _reference_psi(f, q):
     if isinstance(f, fields.Gaussians):
         d = q[..., None, :] - np.asarray(f.centres)
         return np.sum(np.asarray(f.amplitudes) * np.exp(-np.sum(d * d, -1) / (2 * np.asarray(f.widths) ** 2)), -1)
+    if isinstance(f, fields.GridField):             # scipy's spline of the same data and boundary
+        from scipy import ndimage
+        (x0, y0), h, (ny, nx) = f.data.origin, f.data.resolution, f.data.values.shape
+        u = np.clip((q[..., 0] - x0) / h, 0, nx - 1)
+        v = np.clip((q[..., 1] - y0) / h, 0, ny - 1)
+        return ndimage.map_coordinates(f.data.values, [v, u], order=3, mode='mirror')
     return np.polynomial.polynomial.polyval(q[..., 0], f.coefficients)
 
 

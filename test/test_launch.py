@@ -95,6 +95,32 @@ def test_bad_scenario_fails_before_any_process(config_dir, tmp_path):
     assert not run_dir.exists()
 
 
+def test_bag_whose_directory_cannot_be_created_fails_before_any_process(config_dir, tmp_path):
+    """--bag under a file, or in a directory nobody may write (chmod, and chattr +i for
+    root): one line, exit 2, no run directory, no process -- as for an existing path."""
+    (tmp_path / 'file').write_text('x')
+    locked = tmp_path / 'locked'
+    locked.mkdir(mode=0o555)
+    immutable = os.geteuid() == 0 and subprocess.run(['chattr', '+i', str(locked)], capture_output=True).returncode == 0
+    try:
+        cases = [(tmp_path / 'file' / 'runs' / 'bag', f'{tmp_path / "file"} is not a directory')]
+        if os.geteuid() != 0 or immutable:
+            cases.append((locked / 'runs' / 'bag', f'no permission to write in {locked}'))
+        for bag, why in cases:
+            run_dir = tmp_path / 'never'
+            p = subprocess.run(ESDI + ['run', str(config_dir / 'fig4_disk_a1.yaml'), '--bag', str(bag),
+                                       '--run-dir', str(run_dir)], capture_output=True, text=True, timeout=120)
+            assert p.returncode == 2, p.stderr
+            assert p.stderr.splitlines() == [f'esdi run: error: --bag {bag}: cannot create the bag: {why}; '
+                                             'choose a path in a writable directory'], p.stderr
+            assert not run_dir.exists()
+    finally:
+        if immutable:
+            subprocess.run(['chattr', '-i', str(locked)])
+        locked.chmod(0o755)
+    assert len(cases) == 2, 'no way to make a directory unwritable here'
+
+
 def test_failure_report_names_the_node(tmp_path):
     log = tmp_path / 'x.log'
     log.write_text('[INFO] starting\nsensor: error: noise_std = -1.0: expected a floating-point number >= 0\n')
@@ -143,9 +169,9 @@ def _alive(pid: int) -> bool:
     return b'esdi_ros' in cmd and state != 'Z'
 
 
-def _start_run(config, run_dir, *args):
+def _start_run(config, run_dir, *args, preexec_fn=None):
     p = subprocess.Popen(ESDI + ['run', str(config), '--run-dir', str(run_dir), '--no-progress', *args],
-                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, preexec_fn=preexec_fn)
     deadline = time.monotonic() + 90
     log = run_dir / 'plant.log'
     while time.monotonic() < deadline:      # wait until the plant is stepping
@@ -154,7 +180,7 @@ def _start_run(config, run_dir, *args):
             break
         time.sleep(0.2)
     else:
-        p.kill()
+        launch.kill_and_clean(p)
         pytest.fail(f'the graph did not start: {p.communicate()}')
     pids = json.loads((run_dir / 'run.json').read_text())['pids']
     return p, pids
@@ -169,6 +195,9 @@ def _finish(p, pids, timeout=60):
 @pytest.mark.ros
 def test_killed_node_stops_the_run_and_is_named(config_dir, tmp_path):
     p, pids = _start_run(config_dir / 'fig4_disk_a1.yaml', tmp_path)
+    domain = json.loads((tmp_path / 'run.json').read_text())['domain_id']
+    locks = launch.shm_files(pids['sensor'])
+    every = set().union(*(launch.shm_files(pid) for pid in pids.values()))
     os.kill(pids['sensor'], signal.SIGKILL)
     out, err = _finish(p, pids)
     assert p.returncode == 1, err
@@ -177,8 +206,16 @@ def test_killed_node_stops_the_run_and_is_named(config_dir, tmp_path):
     info = json.loads((tmp_path / 'run.json').read_text())
     assert info['failed'] == 'sensor' and info['exit_codes']['sensor'] == -9
     assert all(info['exit_codes'][n] == 0 for n in ('plant', 'highpass', 'controller'))   # stopped cleanly
-    # the killed node's Fast DDS shared-memory files are gone
-    assert info['removed_shm'] and not [f for f in info['removed_shm'] if os.path.exists(f)]
+    # the killed node's Fast DDS shared-memory files are gone: its segment (0.5 MB), the
+    # lock files, its ports of the run's domain and their mutexes
+    owned = launch.owned_shm(locks, domain)
+    segments = [f for f in owned if not os.path.basename(f).startswith(('fastrtps_port', 'sem.'))]
+    assert len(segments) == 2 and any(f.endswith('_el') for f in segments), locks
+    assert info['removed_shm'] and set(segments) <= set(info['removed_shm'])
+    assert not [f for f in owned | set(info['removed_shm']) if os.path.exists(f)]
+    # nor any port file of the nodes that stopped cleanly (the killed one still had them open)
+    assert not [f for f in launch.owned_shm(every, domain) if os.path.exists(f)]
+    assert 'removed' in err and 'Fast DDS shared-memory files of killed nodes' in err
 
 
 @pytest.mark.ros
@@ -213,3 +250,83 @@ def test_killed_launcher_takes_its_nodes_along(config_dir, tmp_path):
     while [n for n, pid in pids.items() if _alive(pid)] and time.monotonic() < deadline:
         time.sleep(0.2)
     assert not [n for n, pid in pids.items() if _alive(pid)]
+
+
+def _ignore_sigint():
+    signal.signal(signal.SIGINT, signal.SIG_IGN)      # as a shell without job control does for '&'
+
+
+@pytest.mark.ros
+def test_sigint_stops_a_run_started_with_sigint_ignored(config_dir, tmp_path):
+    """Started in the background from a script (SIGINT inherited as "ignore"), esdi run still
+    stops on SIGINT, its nodes with it (SIGINT alone, no SIGTERM needed), and the bag is
+    finished."""
+    bag = tmp_path / 'bag'
+    p, pids = _start_run(config_dir / 'fig4_disk_a1.yaml', tmp_path / 'run', '--bag', str(bag),
+                         preexec_fn=_ignore_sigint)
+    time.sleep(1.0)
+    p.send_signal(signal.SIGINT)
+    try:
+        out, err = _finish(p, pids, timeout=30)
+    except subprocess.TimeoutExpired:
+        p.kill()
+        p.communicate()
+        pytest.fail('esdi run ignored SIGINT')
+    assert p.returncode == 130, err
+    info = json.loads((tmp_path / 'run' / 'run.json').read_text())
+    assert info['exit_codes'] == {n: 0 for n in pids}
+    assert all(set(t) == {'SIGINT', 'exited'} for t in info['stop'].values()), info['stop']
+    from esdi_ros.core import recording
+    run = recording.read_run(bag)
+    assert run.reader.complete and len(run['position']) > 50
+
+
+@pytest.mark.ros
+def test_node_started_with_sigint_ignored_stops_on_sigint(config_dir, tmp_path):
+    """A node process that inherited SIGINT as "ignore" installs its handler regardless
+    (init_stoppable) and stops on SIGINT with code 0."""
+    sc = scenario.load(config_dir / 'fig4_disk_a1.yaml')
+    params = sc.write_params_file(tmp_path / 'params.yaml')
+    p = subprocess.Popen([sys.executable, '-m', 'esdi_ros.nodes.sensor', '--ros-args', '--params-file', params],
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, preexec_fn=_ignore_sigint)
+    try:
+        deadline = time.monotonic() + 60
+        while not launch.shm_files(p.pid):           # its DDS participant exists: rclpy is up
+            assert p.poll() is None and time.monotonic() < deadline, p.communicate()
+            time.sleep(0.1)
+        time.sleep(0.5)
+        p.send_signal(signal.SIGINT)
+        out, err = p.communicate(timeout=15)
+    finally:
+        if p.poll() is None:
+            launch.kill_and_clean(p)
+    assert p.returncode == 0, err
+
+
+@pytest.mark.ros
+def test_kill_and_clean_removes_what_a_killed_process_owned(config_dir, tmp_path):
+    """launch.kill_and_clean (the tests' SIGKILL): the process's segment, its lock files,
+    its ports of the domain and their mutexes are gone; a plain SIGKILL leaves them."""
+    sc = scenario.load(config_dir / 'fig4_disk_a1.yaml')
+    params = sc.write_params_file(tmp_path / 'params.yaml')
+    domain = int(os.environ['ROS_DOMAIN_ID'])
+
+    def start():
+        p = subprocess.Popen([sys.executable, '-m', 'esdi_ros.nodes.highpass', '--ros-args', '--params-file',
+                              params], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        deadline = time.monotonic() + 60
+        while len(launch.shm_files(p.pid)) < 2 and time.monotonic() < deadline:
+            time.sleep(0.1)
+        return p, launch.owned_shm(launch.shm_files(p.pid), domain)
+    p, owned = start()
+    assert any(os.path.basename(f).startswith('fastrtps_port') for f in owned), owned
+    p.kill()
+    p.wait()
+    left = {f for f in owned if os.path.exists(f)}
+    assert any(not os.path.basename(f).startswith(('fastrtps_port', 'sem.')) for f in left), left
+    assert set(launch.remove_stale_shm(left)) == left          # (the test cleans up after itself)
+    p, owned = start()
+    removed = launch.kill_and_clean(p, domain)
+    assert p.returncode == -signal.SIGKILL
+    assert not [f for f in owned if os.path.exists(f)] and set(removed) <= owned
+    assert [f for f in removed if f.endswith('_el') and 'port' not in f]

@@ -155,7 +155,8 @@ def test_nodes_declare_their_table_and_refuse_runtime_changes(config_dir):
             try:
                 out, err = p.communicate(timeout=15)
             except subprocess.TimeoutExpired:
-                p.kill()
+                from esdi_ros import launch
+                launch.kill_and_clean(p)
                 out, err = p.communicate()
             assert 'Traceback' not in err, (name, err)
     assert all(p.returncode == 0 for p in procs.values()), {n: p.returncode for n, p in procs.items()}

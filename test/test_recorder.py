@@ -27,6 +27,12 @@ TOPICS = "['/clock','position','signal']"
 pytestmark = pytest.mark.ros
 
 
+def kill(proc):
+    """SIGKILL, and remove the Fast DDS shared memory the process leaves (as esdi run does)."""
+    from esdi_ros import launch
+    launch.kill_and_clean(proc)
+
+
 def publisher(steps, rate, *extra):
     return subprocess.Popen([sys.executable, __file__, str(steps), str(rate), *extra],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
@@ -56,7 +62,7 @@ def stop(proc, sig=signal.SIGINT, timeout=20):
     try:
         out, err = proc.communicate(timeout=timeout)
     except subprocess.TimeoutExpired:
-        proc.kill()
+        kill(proc)
         out, err = proc.communicate()
         raise AssertionError(f'process did not stop after {sig!r}: {err}')
     return proc.returncode, err
@@ -139,8 +145,7 @@ def test_stop_mid_run_finishes_the_bag(tmp_path, sig):
     pub = publisher(100000, 1000)
     time.sleep(2.5)
     code, err = stop(rec, sig)
-    pub.kill()
-    pub.wait()
+    kill(pub)
     assert code == 0, err
     r = bag.BagReader(path)
     assert r.complete and not r.notes
@@ -157,10 +162,8 @@ def test_sigkill_keeps_the_flushed_chunks(tmp_path):
     rec = recorder(path, 'flush_interval:=0.2', 'chunk_size:=4096')
     pub = publisher(100000, 500)
     time.sleep(3.0)
-    rec.kill()
-    rec.wait()
-    pub.kill()
-    pub.wait()
+    kill(rec)
+    kill(pub)
     assert not (path / 'metadata.yaml').exists()
     r = bag.BagReader(path)
     assert not r.complete
@@ -186,8 +189,7 @@ def test_write_error_is_one_line_and_the_bag_stays_readable(tmp_path):
     try:
         code = rec.wait(timeout=60)
     finally:
-        pub.kill()
-        pub.wait()
+        kill(pub)
     err = rec.stderr.read()
     assert code == 1
     lines = [line for line in err.splitlines() if 'recorder: error:' in line]

@@ -193,3 +193,102 @@ def test_readme_parameter_tables_are_current():
     readme = (ROOT / 'README.md').read_text()
     section = readme.split('<!-- BEGIN PARAMETERS -->\n', 1)[1].split('<!-- END PARAMETERS -->', 1)[0]
     assert section == params.markdown_tables(), 'run: python -m esdi_ros.core.params (README Parameters)'
+
+
+# --- files that are not parameter files: one line naming the file (and the line), no trace ---
+
+def test_a_file_that_is_not_text_is_refused_naming_the_file(tmp_path):
+    import random
+    p = tmp_path / 'noise.yaml'
+    p.write_bytes(random.Random(1).randbytes(4000))
+    with pytest.raises(ScenarioError) as exc:
+        scenario.load(p)
+    text = str(exc.value)
+    assert text.startswith(f'{p}: not a text file: line ') and 'is not UTF-8' in text and '\n' not in text
+    p.write_bytes(b'plant:\n  ros__parameters:\n    mass: 1.0\x00\n')
+    with pytest.raises(ScenarioError, match=r'noise\.yaml: not a text file: line 3 holds a NUL byte'):
+        scenario.load(p)
+    p.write_bytes(b'plant:\n  ros__parameters:\n    mass: "\xff"\n')
+    with pytest.raises(ScenarioError, match=r"noise\.yaml: not a text file: line 3 \(byte 37\) is not UTF-8"):
+        scenario.load(p)
+    with pytest.raises(ScenarioError, match='is a directory, not a scenario file'):
+        scenario.load(tmp_path)
+
+
+def test_a_key_given_twice_names_the_key_and_both_lines(tmp_path):
+    text = FIG4.read_text().replace('    epsilon: 0.1              # s\n',
+                                    '    epsilon: 0.1              # s\n    c: 1.0\n    epsilon: 0.2\n')
+    p = tmp_path / 'twice.yaml'
+    p.write_text(text)
+    first = text.splitlines().index('    epsilon: 0.1              # s') + 1
+    with pytest.raises(ScenarioError) as exc:
+        scenario.load(p)
+    assert str(exc.value) == (f"{p}: line {first + 2}: key 'epsilon' given twice in one mapping "
+                              f"(lines {first} and {first + 2}); each key may appear once")
+    for text, expect in [      # a section given twice, a nested mapping's key, a flow mapping: the same
+            ('plant:\n  ros__parameters: {mass: 1.0}\nplant:\n  ros__parameters: {mass: 2.0}\n',
+             r"line 3: key 'plant' given twice in one mapping \(lines 1 and 3\)"),
+            ('controller:\n  ros__parameters:\n    manifold: {type: disk, radius: 1.0, radius: 0.5}\n',
+             r"line 3: key 'radius' given twice .*\(lines 3 and 3\)"),
+            # the same parameter as a dotted key and nested, the same node as 'plant' and '/plant'
+            ('controller:\n  ros__parameters:\n    manifold.radius: 0.5\n    manifold: {radius: 1.0}\n',
+             r'controller\.manifold\.radius: parameter given twice \(as a dotted'),
+            ('plant:\n  ros__parameters: {mass: 1.0}\n/plant:\n  ros__parameters: {mass: 2.0}\n',
+             r"section '/plant': node 'plant' given twice")]:
+        p.write_text(text)
+        with pytest.raises(ScenarioError, match=expect):
+            scenario.load(p)
+    # '<<' merges may still be overridden (YAML's own rule)
+    assert scenario.parse_override('plant.x={<<: {a: 1}, a: 2}')[2] == {'a': 2}
+
+
+def test_yaml_errors_name_the_file_and_line(tmp_path):
+    p = tmp_path / 'bad.yaml'
+    p.write_text('plant:\n  ros__parameters:\n    mass: [1.0\n')
+    with pytest.raises(ScenarioError) as exc:
+        scenario.load(p)
+    assert str(exc.value) == (f"{p}: not valid YAML: line 4, column 1: expected ',' or ']', but got '<stream end>' "
+                              "(while parsing a flow sequence at line 3, column 11)")
+    p.write_text('plant:\n  ros__parameters:\n    mass: 1.0\n   damping: 1.0\n')
+    with pytest.raises(ScenarioError, match=r'bad\.yaml: not valid YAML: line 4, column 4: '):
+        scenario.load(p)
+    p.write_text('plant:\n  ros__parameters:\n    mass: &m 1.0\n    damping: *m\n')
+    with pytest.raises(ScenarioError, match=r'bad\.yaml: not valid YAML: line 4, column 14: alias \*m is not allowed: '
+                       'ROS 2 parameter files do not support YAML aliases'):
+        scenario.load(p)
+    p.write_text('plant: &a\n  ros__parameters:\n    x: *a\n')       # was a RecursionError
+    with pytest.raises(ScenarioError, match=r'bad\.yaml: not valid YAML: line 3, column 8: alias \*a is not allowed'):
+        scenario.load(p)
+    p.write_text('plant:\n  ros__parameters:\n    mass: 1.0\x07\n')
+    with pytest.raises(ScenarioError, match=r"bad\.yaml: not valid YAML: unacceptable character #x0007"):
+        scenario.load(p)
+    p.write_text('[' * 5000)
+    with pytest.raises(ScenarioError, match=r'bad\.yaml: not a parameter file: nested too deeply'):
+        scenario.load(p)
+
+
+@pytest.mark.parametrize('value,expect', [
+    ('[1.0', r"the value is not valid YAML \(line 1, column 5: expected ',' or '\]'"),
+    ('{a: 1, a: 2}', r"the value is not valid YAML \(line 1, column 8: key 'a' given twice"),
+    ('*x', r'alias \*x is not allowed'),
+    ("'open", r'the value is not valid YAML \(line 1, column 6: found unexpected end of stream'),
+    ('!!python/object:os.system', r"could not determine a constructor for the tag 'tag:yaml.org,2002:python/object:os"),
+])
+def test_set_values_that_are_not_yaml(value, expect):
+    with pytest.raises(ParameterError, match=expect) as exc:
+        scenario.load(FIG4, [f'plant.mass={value}'])
+    text = str(exc.value)
+    assert text.startswith(f"--set {f'plant.mass={value}'!r}: ") and text.endswith('such as 2.0, true, text or [1.0, 2.0]')
+    assert '\n' not in text
+
+
+def test_bad_files_are_one_line_from_the_command(tmp_path):
+    import subprocess
+    import sys
+    p = tmp_path / 'bin.yaml'
+    p.write_bytes(b'\x89PNG\r\n\x1a\n' + bytes(range(256)))
+    r = subprocess.run([sys.executable, '-m', 'esdi_ros.cli', 'simulate', str(p)], capture_output=True, text=True,
+                       timeout=120)
+    assert r.returncode == 2 and r.stderr.startswith(f"esdi simulate: error: {p}: not a text file: line 1 (byte 0) "
+                                                     "is not UTF-8 (b'\\x89')"), r.stderr
+    assert len(r.stderr.strip().splitlines()) == 1

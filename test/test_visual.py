@@ -18,16 +18,18 @@ from conftest import CONFIG
 pytestmark = pytest.mark.ros
 
 
-def test_field_map_publishes_the_scaled_landscape_once():
+def field_map_messages(params_file, *params, timeout=30):
+    """Run the field_map node on ``params_file`` (ros args ``-p`` ``params``) until it has
+    published the map and its scale; returns ({'map': OccupancyGrid, 'scale': ...}, exit
+    code, log)."""
     import rclpy
     from nav_msgs.msg import OccupancyGrid
     from std_msgs.msg import Float64MultiArray
 
     from esdi_ros.nodes.field_map import latched_qos
-    # the scenario comes from the --params-file (it has the esdi section)
+    extra = [a for p in ('use_sim_time:=true', *params) for a in ('-p', p)]
     proc = subprocess.Popen([sys.executable, '-m', 'esdi_ros.nodes.field_map', '--ros-args', '--params-file',
-                             str(CONFIG / 'fig4_disk_a05.yaml'), '-p', 'use_sim_time:=true'],
-                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+                             str(params_file), *extra], stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     got = {}
     rclpy.init()
     try:
@@ -35,7 +37,7 @@ def test_field_map_publishes_the_scaled_landscape_once():
         node.create_subscription(OccupancyGrid, 'field_map', lambda m: got.setdefault('map', m), latched_qos())
         node.create_subscription(Float64MultiArray, 'field_map_scale', lambda m: got.setdefault('scale', m),
                                  latched_qos())
-        deadline = time.monotonic() + 30
+        deadline = time.monotonic() + timeout
         while len(got) < 2 and time.monotonic() < deadline and proc.poll() is None:
             rclpy.spin_once(node, timeout_sec=0.2)
         node.destroy_node()
@@ -43,7 +45,13 @@ def test_field_map_publishes_the_scaled_landscape_once():
         rclpy.try_shutdown()
         proc.send_signal(2)
         log = proc.communicate(timeout=20)[0]
-    assert proc.returncode == 0, log
+    return got, proc.returncode, log
+
+
+def test_field_map_publishes_the_scaled_landscape_once():
+    # the scenario comes from the --params-file (it has the esdi section)
+    got, code, log = field_map_messages(CONFIG / 'fig4_disk_a05.yaml')
+    assert code == 0 and len(got) == 2, log
     m, (lo, hi) = got['map'], got['scale'].data
     # the default region [-12, 12]^2 (as esdi landscape) in 0.1 m cells, frame world
     assert (m.info.width, m.info.height) == (240, 240) and m.header.frame_id == 'world'
@@ -59,6 +67,25 @@ def test_field_map_publishes_the_scaled_landscape_once():
     # the top cells are those around the global maximum at the origin
     top = np.argwhere(cells == 100)
     assert np.all(np.abs(-12 + (top + 0.5) * 0.1) < 0.2)
+
+
+def test_field_map_of_a_grid_field_is_the_landscape_of_its_map():
+    # the node on a map-based field (config/grid_fig4.yaml: eq. (36) sampled at 0.05 m), in
+    # 0.5 m cells: the published cells and scale are those of psi_bar of the grid field
+    # computed in-process (esdi_ros.core.landscape.map_grid, quadrature: no FFT on a map)
+    from esdi_ros.core import landscape, scenario
+    sc = scenario.load(CONFIG / 'grid_fig4.yaml')
+    got, code, log = field_map_messages(CONFIG / 'grid_fig4.yaml', 'resolution:=0.5', timeout=120)
+    assert code == 0 and len(got) == 2, log
+    m, (lo, hi) = got['map'], got['scale'].data
+    cells = np.array(m.data, dtype=int).reshape(m.info.height, m.info.width)
+    region = landscape.default_region(sc.field(), sc.traced_manifold(), sc.node('plant')['initial_position'])
+    gv, w, hgt = landscape.map_grid(sc.field(), sc.traced_manifold(), region, 0.5)
+    assert (w, hgt) == (m.info.width, m.info.height) and gv.method == 'quadrature'
+    assert (m.info.origin.position.x, m.info.origin.position.y) == (region.x0, region.y0)
+    ref, vlo, vhi = landscape.occupancy(gv.psi_bar)
+    assert (lo, hi) == (vlo, vhi)
+    assert np.array_equal(cells, ref)
 
 
 def test_run_with_field_map_records_map_plant_path_and_controller_dither(tmp_path, capsys):

@@ -3,13 +3,18 @@
 * ``esdi bag info PATH``     topics, types, QoS, counts, time range, scenario, state
 * ``esdi bag repair PATH``   finish a bag that a killed recorder left (summary, metadata.yaml)
 * ``esdi bag compare A B``   message-for-message comparison of two recordings of the graph
+* ``esdi bag convert IN OUT`` a new bag from an existing one (``ros2 bag convert``): topics,
+  time window, compression, split limits; attachments and custom_data copied
+
+Every one reads bags split into several files (``PATH/<name>_0.mcap``, ``_1.mcap``, ...).
 """
 from __future__ import annotations
 
 import json
 
 NAME = 'bag'
-HELP = 'inspect (info), repair (after a crash) or compare (message for message) rosbag2 bags'
+HELP = ('inspect (info), repair (after a crash), compare (message for message) or convert (topics, time window, '
+        'compression, split) rosbag2 bags')
 
 
 def add_arguments(p):
@@ -27,12 +32,49 @@ def add_arguments(p):
     cmp_.add_argument('--tolerance', type=float, default=1e-9, metavar='X',
                       help='largest allowed difference of any value (default 1e-9)')
     cmp_.add_argument('--json', action='store_true', help='print as JSON')
+    conv = sub.add_parser('convert', help='write a new bag from an existing one (split or not), like ros2 bag '
+                          'convert: some topics, a log-time window, another compression, split into files; the '
+                          'attachments (the scenario) and custom_data are copied')
+    conv.add_argument('input', metavar='IN', help='bag directory or .mcap file')
+    conv.add_argument('output', metavar='OUT', help='bag directory to write (refused if it exists)')
+    conv.add_argument('--topics', nargs='+', default=None, metavar='TOPIC',
+                      help='only these topics (absolute names; default all)')
+    conv.add_argument('--start', type=float, default=None, metavar='S',
+                      help='only messages with log time >= S seconds (the simulated time in these bags)')
+    conv.add_argument('--end', type=float, default=None, metavar='S', help='only messages with log time <= S seconds')
+    conv.add_argument('--compression', choices=('none', 'zstd', 'lz4'), default=None,
+                      help="chunk compression (default: the input's)")
+    add_split_arguments(conv, 'OUT')
+    conv.add_argument('--chunk-size', type=int, default=None, metavar='BYTES',
+                      help='uncompressed bytes per MCAP chunk (default 262144)')
+
+
+def add_split_arguments(p, what: str = 'the bag'):
+    """--max-bag-size / --max-bag-duration (``ros2 bag record``'s options of the same names)."""
+    p.add_argument('--max-bag-size', type=int, default=0, metavar='BYTES',
+                   help=f'split {what} into files <name>_0.mcap, _1.mcap, ... of about BYTES each (a file ends at the '
+                   'first chunk boundary at or after BYTES; 0: no split, else >= 1024)')
+    p.add_argument('--max-bag-duration', type=float, default=0.0, metavar='SECONDS',
+                   help=f'split {what}: start the next file before a message more than SECONDS of log time after '
+                   "the file's first (0: no split)")
 
 
 def run(args) -> int:
     from ..core import bag, recording
     if args.action == 'repair':
         print(bag.repair(args.path))
+        return 0
+    if args.action == 'convert':
+        kw = {} if args.chunk_size is None else {'chunk_size': args.chunk_size}
+        if args.chunk_size is not None and args.chunk_size < 1024:
+            raise bag.BagError(f'--chunk-size {args.chunk_size}: expected a number of bytes >= 1024')
+        meta = bag.convert(args.input, args.output, args.topics, args.start, args.end, args.compression,
+                           max_bag_size=args.max_bag_size, max_bag_duration=args.max_bag_duration, **kw)
+        files = meta['relative_file_paths']
+        start = meta['starting_time']['nanoseconds_since_epoch'] / 1e9
+        print(f"wrote {args.output}: {meta['message_count']} messages on {len(meta['topics_with_message_count'])} "
+              f"topics, log time {start:.6g} .. {start + meta['duration']['nanoseconds'] / 1e9:.6g} s, "
+              f"{len(files)} file{'s' if len(files) != 1 else ''} ({', '.join(files)})")
         return 0
     if args.action == 'info':
         r = bag.BagReader(args.path)
@@ -72,6 +114,8 @@ def info(r) -> dict:
                        'offered_qos_profiles': [q.as_dict() for q in t.offered_qos],
                        'type_description_hash': t.type_hash})
     return {'path': str(r.path), 'mcap': str(r.mcap_path), 'complete': r.complete, 'notes': r.notes,
+            'files': [{'path': f.path, 'messages': f.message_count, 'start_s': f.start / 1e9,
+                       'duration_s': (f.end - f.start) / 1e9} for f in r.files],
             'profile': r.header.profile, 'library': r.header.library, 'messages': r.message_count,
             'start_s': r.start_time / 1e9, 'end_s': r.end_time / 1e9,
             'scenario': recording.stored_scenario(r) is not None, 'topics': topics}
@@ -82,6 +126,10 @@ def print_info(rep):
     print(f"{rep['path']}: {rep['messages']} messages, log time {rep['start_s']:.6g} .. {rep['end_s']:.6g} s "
           f"(simulated), {state}; MCAP profile {rep['profile']}, written by {rep['library']}")
     print(f"  scenario: {'stored' if rep['scenario'] else 'none'}")
+    if len(rep['files']) > 1:
+        print(f"  files: {len(rep['files'])} (split)")
+        for f in rep['files']:
+            print(f"    {f['path']:24s} {f['messages']:8d} msgs, log time {f['start_s']:.6g} s + {f['duration_s']:.6g} s")
     for n in rep['notes']:
         print(f'  note: {n}')
     for t in rep['topics']:
@@ -95,11 +143,13 @@ def print_info(rep):
 
 # --- esdi run --bag ------------------------------------------------------------------------
 
-def recorder_node(path):
+def recorder_node(path, max_bag_size: int = 0, max_bag_duration: float = 0.0):
     """The recorder as an extra node of ``esdi run`` (:class:`esdi_ros.launch.NodeSpec`):
     the plant waits for its subscriptions before step 0; it stores the run's scenario
     (the params.yaml every node gets); it is stopped last, after every other node has
-    exited (so it receives all they sent).  Refuses an existing ``path`` before anything starts."""
+    exited (so it receives all they sent).  ``max_bag_size`` / ``max_bag_duration`` split
+    the bag (0: no split).  Refuses an existing ``path`` and bad split limits before
+    anything starts."""
     import os
     import pathlib
 
@@ -109,7 +159,11 @@ def recorder_node(path):
     if os.path.lexists(path):
         raise bag.BagExistsError(f'--bag {path}: already exists; refusing to overwrite a bag '
                                  '(choose another path or remove it)')
-    return launch.NodeSpec('recorder', params={'bag': str(path)}, wait=True, ends_itself=False, stop_last=True)
+    size, _ = bag.split_limits(max_bag_size, max_bag_duration)
+    params = {'bag': str(path)}
+    if size or max_bag_duration:
+        params.update(max_bag_size=int(size), max_bag_duration=float(max_bag_duration))
+    return launch.NodeSpec('recorder', params=params, wait=True, ends_itself=False, stop_last=True)
 
 
 def report_recording(path, grid: int = 120, text: bool = True) -> tuple:

@@ -36,6 +36,8 @@ def add_arguments(p):
                    'dither curve (dither marker)')
     p.add_argument('--bag', metavar='PATH', help='record the run with the recorder node into this rosbag2 bag '
                    '(refused if it exists); at the end print esdi check\'s summary and write the plot PATH.png')
+    from .bag import add_split_arguments
+    add_split_arguments(p, 'the --bag')
 
 
 def scenario_of(args):
@@ -46,14 +48,36 @@ def scenario_of(args):
     return sc
 
 
+def check_bag_parent(path):
+    """``--bag PATH``: refuse (before anything starts) a PATH whose directory cannot be
+    created: its nearest existing ancestor is not a directory, or not writable."""
+    import os
+    from pathlib import Path
+
+    from ..core.errors import ParameterError
+    parent = Path(os.path.abspath(path)).parent
+    while not os.path.lexists(parent) and parent != parent.parent:
+        parent = parent.parent
+    if not parent.is_dir():
+        raise ParameterError(f'--bag {path}: cannot create the bag: {parent} is not a directory; '
+                             'choose a path in a writable directory')
+    if not os.access(parent, os.W_OK | os.X_OK):
+        raise ParameterError(f'--bag {path}: cannot create the bag: no permission to write in {parent}; '
+                             'choose a path in a writable directory')
+
+
 def run(args, extra=()) -> int:
     from .. import launch
     sc = scenario_of(args)
     if getattr(args, 'field_map', False):
         extra = [*extra, launch.NodeSpec('field_map', wait=True, ends_itself=False)]
+    if not args.bag and (args.max_bag_size or args.max_bag_duration):
+        from ..core.errors import ParameterError
+        raise ParameterError(f"--max-bag-{'size' if args.max_bag_size else 'duration'} splits a recording: give --bag")
     if args.bag:
         from .bag import recorder_node
-        rec = recorder_node(args.bag)
+        check_bag_parent(args.bag)
+        rec = recorder_node(args.bag, args.max_bag_size, args.max_bag_duration)
         if getattr(args, 'field_map', False):
             from ..core.recording import graph_topics
             from ..nodes import field_map, visual

@@ -10,7 +10,19 @@ A bag is a directory, as ``ros2 bag record -s mcap`` on ROS 2 Jazzy writes it::
 
     PATH/metadata.yaml        rosbag2_bagfile_information, version 9
     PATH/<name>_0.mcap        the messages (<name> = the directory's name)
+    PATH/<name>_1.mcap, ...   a split bag's further files (below)
     PATH/<attachment>         esdi_ros: a copy of each attachment (see below)
+
+Splitting (``ros2 bag record --max-bag-size / --max-bag-duration``; ``BagWriter(max_bag_size=,
+max_bag_duration=)``, 0 = no split): before each message the writer starts the next file
+if the current one holds >= max_bag_size bytes on disk and at least one chunk, or if the
+message's log time lies more than max_bag_duration after the file's first message
+(rosbag2's SequentialWriter::should_split_bagfile).  The finished file gets its last
+chunk, its own ``rosbag2`` metadata record (its topics and counts), summary and footer, so
+each file is a complete MCAP file; the next repeats every schema and channel.
+metadata.yaml lists every file (``relative_file_paths``; ``files``: path, starting_time,
+duration, message_count); it is written at close (as rosbag2 does), :func:`repair`
+writes it after a crash.  The reader merges the files in log-time order.
 
 The MCAP file follows the MCAP ROS 2 profile as rosbag2_storage_mcap writes it:
 header profile ``ros2``; one Schema per message type, encoding ``ros2msg``, with the
@@ -26,7 +38,8 @@ bag plots against the simulation's own time axis; the publish time is the wall-c
 time the publisher sent it (ns since the epoch), or the log time for offline bags.
 
 Attachments: each attachment (``BagWriter(attachments={name: (media_type, bytes)})``)
-is an MCAP attachment written right after the MCAP header, so that it survives a crash,
+is an MCAP attachment written right after the MCAP header (of the first file of a split
+bag only: rosbag2 has no attachments; the reader looks in every file), so that it survives a crash,
 and a copy ``PATH/<name>`` beside the MCAP file; metadata.yaml names it in
 ``custom_data`` (:func:`attachment_key`: ``esdi_ros.<name without its suffix>: <name>``,
 after the writer's own entries; :func:`repair` names them the same way).  Read them with
@@ -46,14 +59,18 @@ readable either way.
 from __future__ import annotations
 
 import errno
+import functools
 import io
+import math
 import struct
 import os
 import pathlib
+import re
 import time
 import zlib
 import operator
 from collections import defaultdict
+import dataclasses
 from dataclasses import dataclass, field
 
 import yaml
@@ -66,7 +83,7 @@ from mcap.stream_reader import get_chunk_data_stream
 from mcap.writer import CompressionType, IndexType, Writer
 
 from . import cdr
-from .errors import EsdiError
+from .errors import EsdiError, ParameterError
 
 METADATA_FILE = 'metadata.yaml'
 METADATA_VERSION = 9
@@ -218,12 +235,41 @@ class TopicInfo:
                 'message_count': int(self.message_count)}
 
 
-def bag_metadata(topics, file_name: str, start_ns: int, end_ns: int, custom_data=None,
+@dataclass
+class FileInfo:
+    """One MCAP file of a bag as metadata.yaml's ``files`` lists it: the file name
+    (relative to the bag directory), the log times of its first and last message (ns)
+    and its message count."""
+
+    path: str
+    start: int = 0
+    end: int = 0
+    message_count: int = 0
+
+    def add(self, log_time: int):
+        self.start = log_time if not self.message_count else min(self.start, log_time)
+        self.end = log_time if not self.message_count else max(self.end, log_time)
+        self.message_count += 1
+
+    def entry(self) -> dict:
+        n = self.message_count
+        return {'path': self.path, 'starting_time': {'nanoseconds_since_epoch': int(self.start if n else 0)},
+                'duration': {'nanoseconds': int(self.end - self.start if n else 0)}, 'message_count': int(n)}
+
+
+def bag_metadata(topics, files, start_ns: int = 0, end_ns: int = 0, custom_data=None,
                  ros_distro: str | None = None) -> dict:
-    """The ``rosbag2_bagfile_information`` mapping (version 9, keys in rosbag2's order)."""
+    """The ``rosbag2_bagfile_information`` mapping (version 9, keys in rosbag2's order).
+    ``files``: the bag's :class:`FileInfo` list, in order (rosbag2: ``relative_file_paths``
+    and ``files``, one entry per file); or one file name, which then holds every message,
+    from ``start_ns`` to ``end_ns``.  The bag's starting time is the earliest of its files',
+    its duration reaches to the latest message of any file."""
     count = sum(t.message_count for t in topics)
-    start = start_ns if count else 0
-    duration = end_ns - start_ns if count else 0
+    if isinstance(files, str):
+        files = [FileInfo(files, start_ns, end_ns, count)]
+    used = [f for f in files if f.message_count]
+    start = min((f.start for f in used), default=0) if count else 0
+    duration = max((f.end for f in used), default=0) - start if count else 0
     return {
         'version': METADATA_VERSION,
         'storage_identifier': 'mcap',
@@ -233,9 +279,8 @@ def bag_metadata(topics, file_name: str, start_ns: int, end_ns: int, custom_data
         'topics_with_message_count': [t.metadata_entry() for t in topics],
         'compression_format': '',
         'compression_mode': '',
-        'relative_file_paths': [file_name],
-        'files': [{'path': file_name, 'starting_time': {'nanoseconds_since_epoch': int(start)},
-                   'duration': {'nanoseconds': int(duration)}, 'message_count': int(count)}],
+        'relative_file_paths': [f.path for f in files],
+        'files': [f.entry() for f in files],
         'custom_data': dict(custom_data) if custom_data else None,
         'ros_distro': ros_distro or os.environ.get('ROS_DISTRO') or 'jazzy',
     }
@@ -255,9 +300,33 @@ def _write_text_atomic(path: pathlib.Path, text: str, fsync: bool = False):
     _write_atomic(path, text.encode('utf-8'), fsync)
 
 
-def mcap_name(path) -> str:
-    """The MCAP file name rosbag2 uses in bag directory ``path``: <name>_0.mcap."""
-    return pathlib.Path(path).name + '_0.mcap'
+def mcap_name(path, index: int = 0) -> str:
+    """The name rosbag2 gives file ``index`` (0, 1, ...) of bag directory ``path``:
+    ``<name>_<index>.mcap``, <name> the directory's name (SequentialWriter::format_storage_uri
+    and the MCAP storage's suffix)."""
+    return f'{pathlib.Path(path).name}_{int(index)}.mcap'
+
+
+#: the smallest ``max_bag_size`` that splits (rosbag2_storage_mcap's get_minimum_split_file_size)
+MIN_SPLIT_SIZE = 1024
+
+
+def split_limits(max_bag_size=0, max_bag_duration=0.0) -> tuple[int, int]:
+    """(size in bytes, duration in ns) of a bag's split limits, 0 = no split (rosbag2's
+    --max-bag-size / --max-bag-duration); a bad value is a ParameterError naming it."""
+    if isinstance(max_bag_size, bool) or not isinstance(max_bag_size, int) \
+            or not (max_bag_size == 0 or max_bag_size >= MIN_SPLIT_SIZE):
+        raise ParameterError(f'max_bag_size = {max_bag_size!r}: expected 0 (no split) or a whole number of '
+                             f'bytes >= {MIN_SPLIT_SIZE}', argument='max_bag_size')
+    try:
+        ok = not isinstance(max_bag_duration, bool) and float(max_bag_duration) >= 0 \
+            and math.isfinite(float(max_bag_duration))
+    except (TypeError, ValueError):
+        ok = False
+    if not ok:
+        raise ParameterError(f'max_bag_duration = {max_bag_duration!r}: expected 0 (no split) or a duration '
+                             '> 0 s (log time)', argument='max_bag_duration')
+    return max_bag_size, int(round(float(max_bag_duration) * 1e9))
 
 
 def attachment_key(name: str) -> str:
@@ -312,6 +381,7 @@ class _Sink:
             self.fd = None
 
 
+@functools.cache
 def _library() -> str:
     from importlib.metadata import PackageNotFoundError, version
     out = []
@@ -337,10 +407,14 @@ class BagWriter:
     path : directory to create; an existing path is refused (:class:`BagExistsError`)
     chunk_size : uncompressed bytes per chunk (a crash loses at most one chunk)
     compression : 'zstd', 'lz4' or 'none'
-    attachments : {name: (media_type, bytes)} written right after the MCAP header, each
-        also as ``path/<name>`` and named in ``custom_data`` (module docstring)
+    attachments : {name: (media_type, bytes)} written right after the MCAP header of the
+        first file, each also as ``path/<name>`` and named in ``custom_data`` (module docstring)
     custom_data : str -> str entries for metadata.yaml's ``custom_data``
     fsync : fsync after each flush and at close (survives power loss, slower)
+    max_bag_size : split: start a new file before a message once the current one holds
+        this many bytes on disk and at least one chunk (0: no split; else >= 1024)
+    max_bag_duration : split: start a new file before a message whose log time lies more
+        than this many seconds after the current file's first message (0: no split)
 
     Use as a context manager, or call :meth:`close`.  Messages are written in the order
     given; log times need not be monotonic.
@@ -348,7 +422,7 @@ class BagWriter:
 
     def __init__(self, path, chunk_size: int = DEFAULT_CHUNK_SIZE, compression: str = 'zstd',
                  attachments: dict | None = None, custom_data: dict | None = None, fsync: bool = False,
-                 ros_distro: str | None = None):
+                 ros_distro: str | None = None, max_bag_size: int = 0, max_bag_duration: float = 0.0):
         self.path = pathlib.Path(path)
         if os.path.lexists(self.path):
             raise BagExistsError(f'{self.path}: already exists; refusing to overwrite a bag '
@@ -358,6 +432,7 @@ class BagWriter:
             raise BagError(f'compression {compression!r}: expected one of {", ".join(comp)}')
         if not (isinstance(chunk_size, int) and chunk_size > 0):
             raise BagError(f'chunk_size = {chunk_size!r}: expected a positive number of bytes')
+        self.max_bag_size, self._max_duration_ns = split_limits(max_bag_size, max_bag_duration)
         for name in attachments or {}:
             if not _is_attachment_name(name, mcap_name(self.path)):
                 raise BagError(f'attachment {name!r}: expected a plain file name other than '
@@ -366,27 +441,76 @@ class BagWriter:
             self.path.mkdir(parents=True)
         except OSError as err:
             raise BagError(f'{self.path}: cannot create the bag directory: {err.strerror}') from None
-        self.file_name = mcap_name(self.path)
-        self.mcap_path = self.path / self.file_name
         self.custom_data = dict(custom_data or {})
         self.ros_distro = ros_distro
-        self._sink = _Sink(self.mcap_path, fsync)
-        self._writer = Writer(self._sink, chunk_size=chunk_size, compression=comp[compression],
-                              index_types=IndexType.ALL, repeat_channels=True, repeat_schemas=True,
-                              use_chunking=True, use_statistics=True, use_summary_offsets=True,
-                              enable_crcs=True)
+        self._compression = comp[compression]
+        self._chunk_size = chunk_size
+        self._fsync = fsync
         self._topics: dict[str, TopicInfo] = {}
-        self._channel: dict[str, int] = {}
-        self._schema: dict[str, int] = {}
-        self._start = None
-        self._end = None
+        self._msgdef: dict[str, str] = {}
+        self._qos_text: dict[str, str] = {}
+        self.files: list[FileInfo] = []
         self.closed = False
         self.failed: BagWriteError | None = None
-        self._guard(self._writer.start, 'ros2', _library())
+        self._sink = None
+        self._open_file()
         for name, (media_type, data) in (attachments or {}).items():
             self._guard(self._writer.add_attachment, time.time_ns(), 0, name, media_type, bytes(data))
             self.custom_data.setdefault(attachment_key(name), name)
             _write_atomic(self.path / name, bytes(data))
+        self._base = self._sink.committed
+
+    # -- files -----------------------------------------------------------------------------
+    def _open_file(self):
+        """Start file ``len(self.files)``: MCAP header, then every topic registered so far."""
+        self.file_name = mcap_name(self.path, len(self.files))
+        self.mcap_path = self.path / self.file_name
+        self._sink = _Sink(self.mcap_path, self._fsync)
+        self._writer = Writer(self._sink, chunk_size=self._chunk_size, compression=self._compression,
+                              index_types=IndexType.ALL, repeat_channels=True, repeat_schemas=True,
+                              use_chunking=True, use_statistics=True, use_summary_offsets=True,
+                              enable_crcs=True)
+        self.files.append(FileInfo(self.file_name))
+        self._file_counts = {name: 0 for name in self._topics}
+        self._channel: dict[str, int] = {}
+        self._schema: dict[str, int] = {}
+        self._guard(self._writer.start, 'ros2', _library())
+        for info in self._topics.values():
+            self._register(info)
+        self._base = self._sink.committed
+
+    def _register(self, info: 'TopicInfo'):
+        if info.type not in self._schema:
+            self._schema[info.type] = self._guard(self._writer.register_schema, info.type, 'ros2msg',
+                                                  self._msgdef[info.type].encode('utf-8'))
+        if info.name not in self._qos_text:                  # YAML is slow: once per topic, not per file
+            self._qos_text[info.name] = qos_yaml(info.offered_qos)
+        self._channel[info.name] = self._guard(
+            self._writer.register_channel, info.name, 'cdr', self._schema[info.type],
+            {'offered_qos_profiles': self._qos_text[info.name], 'topic_type_hash': info.type_hash})
+
+    def _finish_file(self):
+        """The current file's last chunk, its ``rosbag2`` metadata record (this file's
+        topics, counts and times), summary and footer."""
+        topics = [dataclasses.replace(t, message_count=self._file_counts.get(n, 0)) for n, t in self._topics.items()]
+        meta = bag_metadata(topics, [self.files[-1]], custom_data=self.custom_data, ros_distro=self.ros_distro)
+        self._guard(self._writer.add_metadata, 'rosbag2', {'serialized_metadata': _dump(meta)})
+        self._guard(self._writer.finish)
+        self._sink.flush()
+
+    def _should_split(self, log_time: int) -> bool:
+        f = self.files[-1]
+        if not f.message_count:
+            return False
+        if self.max_bag_size and self._sink.committed >= self.max_bag_size and self._sink.committed > self._base:
+            return True
+        return bool(self._max_duration_ns) and log_time - f.start > self._max_duration_ns
+
+    def _rollover(self):
+        """Finish the current file and start the next one (rosbag2's split_bagfile)."""
+        self._finish_file()
+        self._sink.close()
+        self._open_file()
 
     # -- topics and messages ---------------------------------------------------------------
     @property
@@ -405,60 +529,58 @@ class BagWriter:
             if self._topics[name].type != type_name:
                 raise BagError(f'topic {name}: registered as {self._topics[name].type}, not {type_name}')
             return self._topics[name]
-        if type_name not in self._schema:
-            text = msgdef if msgdef is not None else cdr.message_definition(type_name)
-            self._schema[type_name] = self._guard(self._writer.register_schema, type_name, 'ros2msg',
-                                                  text.encode('utf-8'))
+        if type_name not in self._msgdef:
+            self._msgdef[type_name] = msgdef if msgdef is not None else cdr.message_definition(type_name)
         info = TopicInfo(name, type_name, tuple(offered_qos),
                          cdr.type_hash(type_name) if type_hash is None else type_hash)
-        self._channel[name] = self._guard(
-            self._writer.register_channel, name, 'cdr', self._schema[type_name],
-            {'offered_qos_profiles': qos_yaml(info.offered_qos), 'topic_type_hash': info.type_hash})
+        self._register(info)
         self._topics[name] = info
+        self._file_counts[name] = 0
         return info
 
     def write(self, topic: str, log_time: int, data, publish_time: int | None = None, sequence: int = 0):
-        """Append one serialized message; times in ns (log time: simulated time)."""
-        try:
-            channel = self._channel[topic]
-        except KeyError:
-            raise BagError(f'topic {topic}: not registered with add_topic') from None
+        """Append one serialized message; times in ns (log time: simulated time).  Starts
+        a new file first if the current one reached a split limit."""
+        if topic not in self._topics:
+            raise BagError(f'topic {topic}: not registered with add_topic')
         log_time = int(log_time)
         if log_time < 0:
             raise BagError(f'topic {topic}: log time {log_time} ns is negative')
-        self._guard(self._writer.add_message, channel, log_time, data,
+        if self._should_split(log_time):
+            self._guard(self._rollover)
+        self._guard(self._writer.add_message, self._channel[topic], log_time, data,
                     log_time if publish_time is None else int(publish_time), int(sequence) & 0xFFFFFFFF)
         self._topics[topic].message_count += 1
-        self._start = log_time if self._start is None else min(self._start, log_time)
-        self._end = log_time if self._end is None else max(self._end, log_time)
+        self._file_counts[topic] += 1
+        self.files[-1].add(log_time)
 
     def flush(self):
         """Finish the chunk being filled and hand it to the OS (what a crash keeps)."""
         self._guard(self._writer.flush)
 
     def metadata(self) -> dict:
-        return bag_metadata(list(self._topics.values()), self.file_name, self._start or 0, self._end or 0,
-                            self.custom_data, self.ros_distro)
+        return bag_metadata(list(self._topics.values()), self.files, custom_data=self.custom_data,
+                            ros_distro=self.ros_distro)
 
     def close(self) -> dict:
         """Finish the MCAP file (last chunk, summary) and write metadata.yaml; idempotent."""
         if self.closed:
             return self.metadata()
-        meta = self.metadata()
         try:
             if self.failed is None:
-                self._guard(self._writer.add_metadata, 'rosbag2', {'serialized_metadata': _dump(meta)})
-                self._guard(self._writer.finish)
-                self._sink.flush()
+                self._finish_file()
         finally:
             self.closed = True
             self._sink.close()
+        meta = self.metadata()
+        if self.failed is not None:          # the salvage wrote metadata.yaml from what the files hold
+            return meta
         try:
             _write_text_atomic(self.path / METADATA_FILE, _dump({'rosbag2_bagfile_information': meta}),
-                               self._sink.fsync)
+                               self._fsync)
         except OSError as err:
             raise BagWriteError(f'{self.path / METADATA_FILE}: cannot write: {_describe(err)}; the MCAP '
-                                'file is complete (esdi bag repair writes metadata.yaml later)') from None
+                                'files are complete (esdi bag repair writes metadata.yaml later)') from None
         return meta
 
     def __enter__(self):
@@ -484,16 +606,17 @@ class BagWriter:
             raise self.failed from None
 
     def _salvage(self) -> str:
-        """After a write error: cut the torn record and try to finish the file in place;
-        says what the bag holds now."""
+        """After a write error: cut the torn record and try to finish the file in place
+        (earlier files of a split bag are finished already); says what the bag holds now."""
         self.closed = True
         fd, self._sink.fd = self._sink.fd, None
-        try:
-            os.ftruncate(fd, self._sink.committed)
-        except OSError:
-            pass
-        finally:
-            os.close(fd)
+        if fd is not None:
+            try:
+                os.ftruncate(fd, self._sink.committed)
+            except OSError:
+                pass
+            finally:
+                os.close(fd)
         try:
             rep = repair(self.path, custom_data=self.custom_data)
         except (BagError, OSError):
@@ -690,7 +813,7 @@ def _finish_in_place(path: pathlib.Path, s: Scan, rosbag2_metadata: str):
     channels, statistics, chunk / attachment / metadata indexes, summary offsets) and the
     footer.  A chunk whose message indexes are torn gets them rebuilt."""
     last = s.chunks[-1] if s.chunks else None
-    cut = s.good_end
+    cut = s.good_end if s.data_end is None else s.data_end     # torn summary: write it again from DataEnd
     rebuild = False
     if last is not None and s.good_end == last.offset + last.length + last.index_length:
         have = {r[CID] for r in last.records if type(r) is tuple}
@@ -769,6 +892,10 @@ def _append_summary(fh, s: Scan, cut: int, rebuild: _ChunkInfo | None, rosbag2_m
 
 @dataclass
 class RepairReport:
+    """What :func:`repair` did: ``finished``: (file, chunks, messages, bytes cut) of each
+    file finished in place; ``removed``: files dropped (a last file without a complete
+    MCAP header holds no message); totals over the bag's files."""
+
     path: str
     mcap: str
     messages: int
@@ -777,69 +904,131 @@ class RepairReport:
     was_complete: bool
     metadata_written: bool
     problem: str = ''
+    finished: list = field(default_factory=list)
+    removed: list = field(default_factory=list)
+    files: int = 1
 
     def __str__(self):
         if self.was_complete and not self.metadata_written:
-            return f'{self.path}: complete, nothing to repair ({self.messages} messages)'
-        what = []
-        if not self.was_complete:
-            what.append(f'finished {self.mcap} in place ({self.chunks} chunks, {self.messages} messages'
-                        + (f'; cut a torn tail of {self.cut_bytes} bytes' if self.cut_bytes else '') + ')')
+            return (f'{self.path}: complete, nothing to repair ({self.messages} messages'
+                    + (f' in {self.files} files' if self.files > 1 else '') + ')')
+        what = [f'finished {name} in place ({chunks} chunks, {n} messages'
+                + (f'; cut a torn tail of {cut} bytes' if cut else '') + ')' for name, chunks, n, cut in self.finished]
+        what += [f'removed {name} ({size} bytes, no complete MCAP header: no message)' for name, size in self.removed]
         if self.metadata_written:
-            what.append(f'wrote {METADATA_FILE}')
+            what.append(f'wrote {METADATA_FILE} ({self.files} file{"s" if self.files != 1 else ""}, '
+                        f'{self.messages} messages)')
         return f'{self.path}: ' + '; '.join(what)
 
 
-def _locate(path) -> tuple[pathlib.Path, pathlib.Path | None]:
-    """(bag directory or None for a bare file, mcap file) of a bag path."""
+_SPLIT_FILE = re.compile(r'(.*)_(\d+)\.mcap')
+
+
+def _read_metadata(meta: pathlib.Path) -> dict:
+    try:
+        info = yaml.safe_load(meta.read_text(encoding='utf-8'))['rosbag2_bagfile_information']
+    except (OSError, UnicodeDecodeError, yaml.YAMLError, KeyError, TypeError) as err:
+        raise BagError(f'{meta}: not a rosbag2 metadata file ({err})') from None
+    if not isinstance(info, dict):
+        raise BagError(f'{meta}: not a rosbag2 metadata file (rosbag2_bagfile_information is not a mapping)')
+    return info
+
+
+def _locate(path) -> tuple[pathlib.Path | None, list[pathlib.Path]]:
+    """(bag directory or None for a bare file, its MCAP files in order) of a bag path:
+    the files metadata.yaml lists, else the directory's ``*.mcap`` -- one file of any
+    name, or several named ``<name>_<index>.mcap`` (one <name>), in index order."""
     p = pathlib.Path(path)
     if p.is_dir():
         meta = p / METADATA_FILE
         if meta.is_file():
-            try:
-                info = yaml.safe_load(meta.read_text(encoding='utf-8'))['rosbag2_bagfile_information']
-                files = info['relative_file_paths']
-            except (OSError, yaml.YAMLError, KeyError, TypeError):
-                files = None
+            files = _read_metadata(meta).get('relative_file_paths')
             if files:
-                if len(files) != 1:
-                    raise BagError(f'{p}: bags split into several files are not supported ({len(files)} files)')
-                return p, p / files[0]
+                if not isinstance(files, list) or not all(isinstance(f, str) and f for f in files):
+                    raise BagError(f'{meta}: relative_file_paths: expected a list of file names, got {files!r}')
+                missing = [f for f in files if not (p / f).is_file()]
+                if missing:
+                    raise BagError(f'{p}: {METADATA_FILE} lists {", ".join(missing)}, which '
+                                   f'{"is" if len(missing) == 1 else "are"} missing')
+                return p, [p / f for f in files]
         cands = sorted(p.glob('*.mcap'))
         if not cands:
             raise BagError(f'{p}: no .mcap file in this directory (not a bag?)')
         if len(cands) > 1:
-            raise BagError(f'{p}: several .mcap files ({", ".join(c.name for c in cands)}); '
-                           'bags split into several files are not supported')
-        return p, cands[0]
+            parts = [_SPLIT_FILE.fullmatch(c.name) for c in cands]
+            if not all(parts) or len({m.group(1) for m in parts}) != 1 \
+                    or len({int(m.group(2)) for m in parts}) != len(parts):
+                raise BagError(f'{p}: several .mcap files ({", ".join(c.name for c in cands)}) that are not the '
+                               'files <name>_0.mcap, <name>_1.mcap, ... of one split bag, and no '
+                               f'{METADATA_FILE} that lists them')
+            cands = [c for _, c in sorted(zip((int(m.group(2)) for m in parts), cands))]
+        return p, cands
     if p.is_file():
-        return None, p
+        return None, [p]
     raise BagError(f'{p}: no such bag (expected a bag directory or an .mcap file)')
 
 
+def _file_info(name: str, s: Scan) -> FileInfo:
+    f = FileInfo(name)
+    for m in s.messages():
+        f.add(m[LOG])
+    return f
+
+
 def repair(path, custom_data=None) -> RepairReport:
-    """Make a bag that a crashed or killed writer left readable by any tool: finish the
-    MCAP file in place if it has no summary, and write metadata.yaml if it is missing.
-    A complete bag is left untouched.  ``custom_data`` for metadata.yaml defaults to
-    naming the file's attachments (:func:`attachments_custom_data`; none: null)."""
-    bag_dir, mcap_path = _locate(path)
-    s = scan(mcap_path)
-    if s.header is None:
-        raise BagError(f'{mcap_path}: no complete MCAP header; nothing to recover')
-    topics, _ = topics_of(s)
-    times = [m[LOG] for m in s.messages()]
+    """Make a bag that a crashed or killed writer left readable by any tool: finish each
+    MCAP file that has no summary in place (of a split bag the last one, normally; a last
+    file without a complete header holds no message and is removed), and write
+    metadata.yaml if it is missing or a file was finished.  A complete bag is left
+    untouched.  ``custom_data`` for metadata.yaml defaults to metadata.yaml's (if there
+    is one), else to naming the attachments (:func:`attachments_custom_data`; none: null)."""
+    bag_dir, paths = _locate(path)
+    scans, removed = [], []
+    for i, mcap_path in enumerate(paths):
+        last = i == len(paths) - 1 and i > 0
+        try:
+            s = scan(mcap_path)
+        except BagError:
+            if not (last and mcap_path.stat().st_size < len(MAGIC)):
+                raise
+            s = None
+        if s is None or s.header is None:
+            if not last:
+                raise BagError(f'{mcap_path}: no complete MCAP header; nothing to recover')
+            removed.append((mcap_path.name, mcap_path.stat().st_size))
+            mcap_path.unlink()
+            continue
+        scans.append((mcap_path, s))
+    old_meta = None
+    if bag_dir is not None and (bag_dir / METADATA_FILE).is_file():
+        old_meta = _read_metadata(bag_dir / METADATA_FILE)
+    if custom_data is None and isinstance(old_meta, dict) and old_meta.get('custom_data'):
+        custom_data = old_meta['custom_data']
     if custom_data is None:
-        custom_data = attachments_custom_data(a.name for _, _, a in s.attachments) or None
-    meta = bag_metadata(list(topics.values()), mcap_path.name, min(times, default=0), max(times, default=0),
-                        custom_data)
-    if not s.complete:
-        _finish_in_place(mcap_path, s, _dump(meta))
+        custom_data = attachments_custom_data(dict.fromkeys(a.name for _, s in scans
+                                                            for _, _, a in s.attachments)) or None
+    infos, totals, finished = [], {}, []
+    for mcap_path, s in scans:
+        topics, _ = topics_of(s)
+        f = _file_info(mcap_path.name, s)
+        infos.append(f)
+        for name, t in topics.items():
+            if name in totals:
+                totals[name].message_count += t.message_count
+            else:
+                totals[name] = dataclasses.replace(t)
+        if not s.complete:
+            _finish_in_place(mcap_path, s, _dump(bag_metadata(list(topics.values()), [f], custom_data=custom_data)))
+            finished.append((mcap_path.name, len(s.chunks), f.message_count, s.size - s.good_end))
     wrote = False
-    if bag_dir is not None and not (bag_dir / METADATA_FILE).is_file():
+    if bag_dir is not None and (old_meta is None or finished or removed):
+        meta = bag_metadata(list(totals.values()), infos, custom_data=custom_data)
         _write_text_atomic(bag_dir / METADATA_FILE, _dump({'rosbag2_bagfile_information': meta}))
         wrote = True
-    return RepairReport(str(path), mcap_path.name, len(times), len(s.chunks),
-                        0 if s.complete else s.size - s.good_end, s.complete, wrote, s.problem)
+    return RepairReport(str(path), ', '.join(f.path for f in infos), sum(f.message_count for f in infos),
+                        sum(len(s.chunks) for _, s in scans), sum(c for *_, c in finished),
+                        not finished and not removed, wrote, '; '.join(s.problem for _, s in scans if s.problem),
+                        finished, removed, len(infos))
 
 
 # --- reader ----------------------------------------------------------------------------
@@ -857,47 +1046,86 @@ class BagMessage:
 
 
 class BagReader:
-    """Read a bag directory (or a bare .mcap file), complete or left by a crash.
+    """Read a bag directory (or a bare .mcap file), complete or left by a crash, split
+    into several files or not.
 
-    ``topics``: {name: TopicInfo} with message counts from the file itself;
-    ``messages(topics)``: messages in log-time order (ties in file order, which is the
-    order they were received); ``attachments``: {name: MCAP Attachment record};
-    ``attachment(name)``: an attachment's bytes or None; ``complete``: whether the MCAP
+    ``topics``: {name: TopicInfo} with message counts from the files themselves;
+    ``messages(topics)``: messages in log-time order across the files (ties in file
+    order -- file by file, in each the order they were received); ``attachments``:
+    {name: MCAP Attachment record} of every file (the first of a name wins);
+    ``attachment(name)``: an attachment's bytes or None; ``complete``: whether every MCAP
     file was finished; ``notes``: what was recovered; ``metadata``: metadata.yaml's
-    mapping (None if missing).
+    mapping (None if missing); ``mcap_paths``: the files (``mcap_path`` the first);
+    ``files``: a :class:`FileInfo` per file, from the file itself; ``compression``: the
+    first chunk's ('zstd', 'lz4', 'none').
     """
 
     def __init__(self, path):
         self.path = pathlib.Path(path)
-        self.bag_dir, self.mcap_path = _locate(path)
-        s = scan(self.mcap_path)
-        self._scan = s
-        self.complete = s.complete
-        self.header = s.header
+        self.bag_dir, self.mcap_paths = _locate(path)
+        self.mcap_path = self.mcap_paths[0]
         self.notes = []
-        if s.header is None or s.header.profile != 'ros2':
-            raise BagError(f'{self.mcap_path}: MCAP profile is '
-                           f'{s.header.profile if s.header else "missing"!r}, expected ros2')
-        if not s.complete:
-            self.notes.append(f'the MCAP file was not finished (crashed writer?): read {len(s.chunks)} '
-                              f'complete chunks' + (f'; {s.problem}' if s.problem else '')
-                              + '; run `esdi bag repair` to make it readable by other tools')
         self.metadata = None
         if self.bag_dir is not None:
             meta = self.bag_dir / METADATA_FILE
             if meta.is_file():
-                try:
-                    self.metadata = yaml.safe_load(meta.read_text(encoding='utf-8'))['rosbag2_bagfile_information']
-                except (yaml.YAMLError, KeyError, TypeError) as err:
-                    raise BagError(f'{meta}: not a rosbag2 metadata file ({err})') from None
+                self.metadata = _read_metadata(meta)
             else:
                 self.notes.append(f'{METADATA_FILE} is missing')
-        self.topics, self._by_channel = topics_of(s)
-        msgs = list(s.messages())
+        self.topics: dict[str, TopicInfo] = {}
+        self._by_channel: dict[int, TopicInfo] = {}
+        self._schema_text: dict[str, str] = {}
+        self.attachments, self.mcap_metadata, self.files = {}, {}, []
+        self.compression = None
+        self.complete = True
+        gid = {}                                       # topic -> channel id in this reader
+        msgs = []
+        several = len(self.mcap_paths) > 1
+        for mcap_path in self.mcap_paths:
+            s = scan(mcap_path)
+            if s.header is None or s.header.profile != 'ros2':
+                raise BagError(f'{mcap_path}: MCAP profile is '
+                               f'{s.header.profile if s.header else "missing"!r}, expected ros2')
+            if not self.files:
+                self.header = s.header
+            if not s.complete:
+                self.notes.append((f'{mcap_path.name}: ' if several else '')
+                                  + f'the MCAP file was not finished (crashed writer?): read {len(s.chunks)} '
+                                  f'complete chunks' + (f'; {s.problem}' if s.problem else '')
+                                  + '; run `esdi bag repair` to make it readable by other tools')
+            if self.compression is None and s.chunks:
+                self.compression = s.chunks[0].chunk.compression or 'none'
+            topics, by_channel = topics_of(s)
+            remap = {}
+            for cid, info in by_channel.items():
+                known = self.topics.get(info.name)
+                if known is None:
+                    gid[info.name] = cid if cid not in self._by_channel else max(self._by_channel) + 1
+                    self.topics[info.name] = known = dataclasses.replace(info, message_count=0)
+                    self._by_channel[gid[info.name]] = known
+                    self._schema_text[info.name] = s.schemas[s.channels[cid].schema_id].data.decode('utf-8') \
+                        if s.channels[cid].schema_id in s.schemas else ''
+                elif known.type != info.type:
+                    raise BagError(f'{mcap_path}: topic {info.name} has type {info.type}, but {known.type} '
+                                   f'in {self.mcap_paths[0].name}')
+                known.message_count += info.message_count
+                remap[cid] = gid[info.name]
+            file_msgs = list(s.messages())
+            for m in file_msgs:
+                if m[CID] not in by_channel:
+                    raise BagError(f'{mcap_path}: message on unknown channel {m[CID]}')
+            if any(k != v for k, v in remap.items()):
+                file_msgs = [(remap[m[CID]],) + m[1:] for m in file_msgs]
+            msgs.extend(file_msgs)
+            self.files.append(_file_info(mcap_path.name, s))
+            self.complete = self.complete and s.complete
+            for _, _, a in s.attachments:
+                self.attachments.setdefault(a.name, a)
+            for _, _, m in s.metadata:
+                self.mcap_metadata.setdefault(m.name, m.metadata)
+        self.compression = self.compression or 'zstd'
         per = defaultdict(list)
         for m in msgs:
-            if m[CID] not in self._by_channel:
-                raise BagError(f'{self.mcap_path}: message on unknown channel {m[CID]}')
             per[m[CID]].append(m)
         by_log = operator.itemgetter(LOG)
         msgs.sort(key=by_log)                          # stable: ties stay in file order
@@ -906,22 +1134,26 @@ class BagReader:
                            for cid, v in per.items()}
         self.start_time = msgs[0][LOG] if msgs else 0
         self.end_time = msgs[-1][LOG] if msgs else 0
-        self.attachments = {a.name: a for _, _, a in s.attachments}
-        self.mcap_metadata = {m.name: m.metadata for _, _, m in s.metadata}
+        if self.metadata is not None and isinstance(self.metadata.get('files'), list):
+            listed = {f.get('path'): f.get('message_count') for f in self.metadata['files'] if isinstance(f, dict)}
+            for f in self.files:
+                if f.path in listed and listed[f.path] != f.message_count:
+                    self.notes.append(f'{METADATA_FILE} says {listed[f.path]} messages in {f.path}, '
+                                      f'the file holds {f.message_count}')
 
     @property
     def message_count(self) -> int:
         return len(self._messages)
 
     def schema_text(self, topic: str) -> str:
-        for ch in self._scan.channels.values():
-            if ch.topic == topic:
-                return self._scan.schemas[ch.schema_id].data.decode('utf-8')
-        raise BagError(f'{self.path}: no topic {topic}')
+        try:
+            return self._schema_text[topic]
+        except KeyError:
+            raise BagError(f'{self.path}: no topic {topic}') from None
 
     def attachment(self, name: str) -> bytes | None:
         """The data of attachment ``name``: the MCAP attachment, else (a bag directory) its
-        copy ``PATH/<name>`` beside the MCAP file; None if there is neither."""
+        copy ``PATH/<name>`` beside the MCAP files; None if there is neither."""
         a = self.attachments.get(name)
         if a is not None:
             return bytes(a.data)
@@ -944,19 +1176,59 @@ class BagReader:
         return self._per_topic.get(topic, [])
 
 
-def rewrite(src: BagReader, dst_path, messages, **kw) -> dict:
-    """Write ``messages`` (BagMessages) to a new bag with ``src``'s topics, QoS,
-    schemas and attachments (all of them, as they are)."""
+def rewrite(src: BagReader, dst_path, messages, topics=None, **kw) -> dict:
+    """Write ``messages`` (BagMessages) to a new bag with ``src``'s topics (or those of
+    ``topics``), QoS, schemas and attachments (all of them, as they are); ``kw`` go to
+    :class:`BagWriter` (compression, split limits, custom_data, ...)."""
     att = {name: (a.media_type, bytes(a.data)) for name, a in src.attachments.items()}
     with BagWriter(dst_path, attachments=att, **kw) as w:
         for name, t in src.topics.items():
-            w.add_topic(name, t.type, t.offered_qos, t.type_hash, src.schema_text(name))
+            if topics is None or name in topics:
+                w.add_topic(name, t.type, t.offered_qos, t.type_hash, src.schema_text(name))
         for m in messages:
             w.write(m.topic, m.log_time, m.data, m.publish_time, m.sequence)
     return w.metadata()
 
 
-__all__ = ['BagError', 'BagExistsError', 'BagWriteError', 'BagMessage', 'BagReader', 'BagWriter',
+def convert(src_path, dst_path, topics=None, start=None, end=None, compression=None, **kw) -> dict:
+    """``ros2 bag convert`` for these bags: a new bag at ``dst_path`` from the bag (split
+    or not) at ``src_path``: only ``topics`` (names; default all), only the messages with
+    log time in [``start``, ``end``] (seconds, both inclusive as rosbag2's time range;
+    default the whole bag), chunks compressed with ``compression`` (default the source's),
+    the attachments and metadata.yaml's custom_data copied; ``kw`` go to
+    :class:`BagWriter` (``max_bag_size``, ``max_bag_duration``, ``chunk_size``).  Every
+    argument is checked before anything is written."""
+    dst = pathlib.Path(dst_path)
+    if os.path.lexists(dst):
+        raise BagExistsError(f'{dst}: already exists; refusing to overwrite a bag (choose another path or remove it)')
+    for name, v in (('start', start), ('end', end)):
+        if v is not None and not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
+            raise ParameterError(f'{name} = {v!r}: expected a log time >= 0 s', argument=name)
+    if start is not None and end is not None and start > end:
+        raise ParameterError(f'start = {start!r}: expected at most end = {end!r}', argument='start')
+    split_limits(kw.get('max_bag_size', 0), kw.get('max_bag_duration', 0.0))
+    src = BagReader(src_path)
+    if topics is not None:
+        topics = list(dict.fromkeys(topics))
+        unknown = [t for t in topics if t not in src.topics]
+        if unknown or not topics:
+            raise ParameterError(f'topics = {" ".join(unknown) or "(none)"}: not in {src_path} (it has '
+                                 f'{", ".join(src.topics)})', argument='topics')
+    lo = -1 if start is None else int(round(start * 1e9))
+    hi = math.inf if end is None else int(round(end * 1e9))
+    msgs = [m for m in src.messages(topics) if lo <= m.log_time <= hi]
+    if not msgs:
+        raise BagError(f'{src_path}: no message' + (f' of {", ".join(topics)}' if topics else '')
+                       + f' with log time in [{0 if start is None else start:g}, '
+                       f'{"end" if end is None else format(end, "g")}] s (the bag spans '
+                       f'{src.start_time / 1e9:g} .. {src.end_time / 1e9:g} s)')
+    custom = dict((src.metadata or {}).get('custom_data') or {})
+    return rewrite(src, dst, msgs, topics=topics, compression=compression or src.compression,
+                   custom_data=custom, **kw)
+
+
+__all__ = ['BagError', 'BagExistsError', 'BagWriteError', 'BagMessage', 'BagReader', 'BagWriter', 'FileInfo',
+           'MIN_SPLIT_SIZE', 'convert', 'split_limits',
            'QosProfile', 'TopicInfo', 'attachment_key', 'attachments_custom_data', 'bag_metadata', 'mcap_name',
            'parse_qos', 'qos_yaml', 'repair', 'scan', 'rewrite']
 

@@ -42,6 +42,8 @@ R2, R3, R4 = UniTuple(f8, 2), UniTuple(f8, 3), UniTuple(f8, 4)
 SIGNATURES = {
     'plant_step': R4(f8, f8, f8, f8, f8, f8, A1),
     'highpass_step': f8(f8, f8, f8),
+    'grid_row': f8(A1, i8, f8, f8, f8, f8),
+    'grid_point': R3(A1, f8, f8, i8),
     'psi': f8(i8, A1, f8, f8),
     'grad': R2(i8, A1, f8, f8),
     'psi_points': void(i8, A1, A1, A1, A1),

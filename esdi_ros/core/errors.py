@@ -28,3 +28,8 @@ class ScenarioError(ParameterError):
 
 class ManifoldError(ParameterError):
     """A dither curve violates Section 4.1 (self-intersection, zero area, u' = 0)."""
+
+
+class FieldDomainError(EsdiError):
+    """The mass left the region where psi is defined (a ``grid`` field with
+    ``outside: error``): the message names the position and the grid's extent."""

@@ -88,6 +88,18 @@ class Field:
         """The global maximizer of psi, shape ``(dim,)``."""
         raise NotImplementedError
 
+    #: whether the FFT of :func:`esdi_ros.core.landscape.psi_bar_grid` may sample psi on a
+    #: periodic box beyond the region (a map has no data there: quadrature)
+    fft_ok: ClassVar[bool] = True
+
+    def domain(self):
+        """(x0, x1, y0, y1): where psi is defined, or None (everywhere)."""
+        return None
+
+    def outside_message(self, q) -> str:
+        """Why psi is NaN at the point q: the position and the domain (a grid's extent)."""
+        return f'{self.name}: psi is not finite at q = ({", ".join(f"{float(v):.6g}" for v in q)}) m'
+
     def _check(self, q):
         q = np.asarray(q, dtype=float)
         if q.shape[-1:] != (self.dim,):
@@ -228,11 +240,93 @@ class Gaussians(Field):
         return np.asarray(best[0])
 
 
+@dataclass(frozen=True, eq=False)
+class GridField(Field):
+    """psi from data: a map sampled on a uniform grid, interpolated by the bicubic B-spline
+    through the data (:mod:`esdi_ros.core.gridmaps`: files, placement, the spline and its
+    boundary; the kernel :func:`esdi_ros.core.kernels.grid_point`).
+
+    ``file``: .npy, .npz (``array``), .csv or a map-server .yaml; ``origin`` (m) the centre
+    of cell [0, 0] and ``resolution`` (m) the spacing of an array; ``value_min`` /
+    ``value_max`` the signal of grey level 0 / the brightest of a map image.  Outside the
+    grid's extent, ``outside``: 'error' (psi and grad are NaN; the sensor node and the
+    simulator stop with :meth:`outside_message`), 'clamp' (the value at the nearest grid
+    point) or 'value' (``outside_value``, gradient 0)."""
+
+    file: str = ''
+    origin: tuple = (0.0, 0.0)
+    resolution: float = 1.0
+    array: str = ''
+    value_min: float = 0.0
+    value_max: float = 1.0
+    outside: str = 'error'
+    outside_value: float = 0.0
+    dim: int = 2
+    name: ClassVar[str] = 'grid'
+    fft_ok: ClassVar[bool] = False
+    OUTSIDE: ClassVar[dict] = {'error': kernels.OUTSIDE_ERROR, 'clamp': kernels.OUTSIDE_CLAMP,
+                               'value': kernels.OUTSIDE_VALUE}
+
+    def __post_init__(self):
+        from . import gridmaps
+        if self.outside not in self.OUTSIDE:
+            raise ParameterError(f'{self.name}: outside = {self.outside!r}: expected one of {list(self.OUTSIDE)}')
+        if not np.isfinite(self.outside_value):
+            raise ParameterError(f'{self.name}: outside_value must be finite, got {self.outside_value!r}')
+        is_map = str(self.file).lower().endswith(('.yaml', '.yml'))
+        defaults = {f: getattr(GridField, f) for f in ('origin', 'resolution', 'value_min', 'value_max')}
+        unused = ('origin', 'resolution') if is_map else ('value_min', 'value_max')
+        for f in unused:
+            if tuple(np.atleast_1d(getattr(self, f))) != tuple(np.atleast_1d(defaults[f])):
+                raise ParameterError(
+                    f'{self.file}: field.{f} = {getattr(self, f)!r} does not apply to a '
+                    + ('map-server YAML, which has its own origin and resolution' if is_map
+                       else 'data array (only to the grey levels of a map image)'))
+        data, coef = gridmaps.load(self.file, self.origin, self.resolution, self.array,
+                                   self.value_min, self.value_max)
+        object.__setattr__(self, 'data', data)
+        object.__setattr__(self, '_coefficients', coef)
+
+    def _pack(self):
+        ny, nx = self.data.values.shape
+        header = (nx, ny, *self.data.origin, self.data.resolution, self.OUTSIDE[self.outside],
+                  self.outside_value)
+        assert len(header) == kernels.GRID_HEADER
+        return kernels.GRID, np.concatenate([header, self._coefficients.ravel()])
+
+    def domain(self):
+        """The grid's extent (x0, x1, y0, y1) with outside = 'error', else None."""
+        return self.data.extent if self.outside == 'error' else None
+
+    def outside_message(self, q) -> str:
+        x0, x1, y0, y1 = self.data.extent
+        return (f'{self.data.path}: the position q = ({float(q[0]):.6g}, {float(q[1]):.6g}) m is outside '
+                f'the grid, x in [{x0:g}, {x1:g}] m, y in [{y0:g}, {y1:g}] m (field.outside = error; '
+                "'clamp' or 'value' continue the field)")
+
+    @functools.cached_property
+    def _maximizer(self):
+        from scipy.optimize import minimize
+        v = self.data.values
+        j, i = np.unravel_index(int(np.argmax(v)), v.shape)
+        x0, x1, y0, y1 = self.data.extent
+        h = self.data.resolution
+        start = np.array([x0 + i * h, y0 + j * h])
+        res = minimize(lambda x: -self.psi(x), start, jac=lambda x: -self.grad(x), method='L-BFGS-B',
+                       bounds=[(x0, x1), (y0, y1)], options={'gtol': 1e-13, 'ftol': 1e-15})
+        return res.x if -res.fun >= v[j, i] else start
+
+    def global_maximizer(self):
+        """The maximizer of the spline, from the largest data node (L-BFGS-B in the grid)."""
+        return np.array(self._maximizer)
+
+
 #: name -> field class; ``make_field(name, **params)`` builds one.
 FIELDS: dict[str, Callable[..., Field]] = {
     PaperField2D.name: PaperField2D,
     Polynomial1D.name: Polynomial1D,
     Gaussians.name: Gaussians,
+    GridField.name: GridField,
 }
 
 

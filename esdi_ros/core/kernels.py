@@ -36,7 +36,8 @@ Data layout (packed once by the objects that own the parameters; tuples of float
 the interpreted calls, float64 arrays for the compiled ones -- the same numbers):
 
 * a field is ``(kind, p)``: ``kind`` one of :data:`PAPER_EQ36`, :data:`GAUSSIANS`,
-  :data:`POLYNOMIAL` (:meth:`esdi_ros.core.fields.Field.kernel`; layouts in :func:`psi`);
+  :data:`POLYNOMIAL`, :data:`GRID` (:meth:`esdi_ros.core.fields.Field.kernel`; layouts in
+  :func:`psi`; a GRID's p holds its B-spline coefficients, :func:`grid_point`);
 * a manifold is ``(kw, cr, ci)``: the wavenumbers k (K floats) and the real and
   imaginary parts of c_k (i k)^n for n = -1, 0, 1, 2, flat (4 K floats, row n + 1 first),
   so that ``row`` n + 1 gives the n-th derivative of u (n = -1: the antiderivative U of
@@ -51,7 +52,14 @@ import math
 import sys
 
 #: field kinds (:meth:`esdi_ros.core.fields.Field.kernel`)
-PAPER_EQ36, GAUSSIANS, POLYNOMIAL = 0, 1, 2
+PAPER_EQ36, GAUSSIANS, POLYNOMIAL, GRID = 0, 1, 2, 3
+
+#: a GRID field's header: p[0:GRID_HEADER] = [nx, ny, x0, y0, resolution, outside, outside_value]
+GRID_HEADER = 7
+#: cells by which a position may pass a GRID field's edge and still count as inside (rounding)
+GRID_SLACK = 1e-9
+#: a GRID field's ``outside`` codes (p[5]): NaN (the caller reports), clamp, a constant value
+OUTSIDE_ERROR, OUTSIDE_CLAMP, OUTSIDE_VALUE = 0, 1, 2
 
 #: rows of a manifold's coefficients (:func:`series_point`): U, u, u', u''
 ROW_U, ROW_u, ROW_du, ROW_ddu = 0, 1, 2, 3
@@ -83,7 +91,12 @@ def psi(kind, p, x1, x2):
         (base + ripple (cos k x1 + cos k x2)) exp(-(x1^2 + x2^2) / length^2)
     GAUSSIANS, p = [n, dim, a_1..a_n, centres (n x dim, row-major), w_1..w_n]:
         sum_i a_i exp(-|x - c_i|^2 / (2 w_i^2))
-    POLYNOMIAL, p = [c_0, .., c_d]: sum_j c_j x1^j (Horner, eq. 18 by default)."""
+    POLYNOMIAL, p = [c_0, .., c_d]: sum_j c_j x1^j (Horner, eq. 18 by default).
+    GRID, p = [header (GRID_HEADER floats), coefficients]: a uniform bicubic B-spline
+        (:func:`grid_point`, :mod:`esdi_ros.core.gridmaps`)."""
+    if kind == GRID:
+        v, _, _ = grid_point(p, x1, x2, 0)
+        return v
     if kind == PAPER_EQ36:
         k = p[2]
         return ((p[0] + p[1] * (math.cos(k * x1) + math.cos(k * x2)))
@@ -108,6 +121,9 @@ def psi(kind, p, x1, x2):
 
 def grad(kind, p, x1, x2):
     """grad psi at (x1, x2) of the field (kind, p) (see :func:`psi`); 1-D fields: (psi', 0)."""
+    if kind == GRID:
+        _, g1, g2 = grid_point(p, x1, x2, 1)
+        return g1, g2
     if kind == PAPER_EQ36:
         k, s = p[2], 2.0 / (p[3] * p[3])
         env = math.exp(-(x1 * x1 + x2 * x2) / (p[3] * p[3]))
@@ -131,6 +147,83 @@ def grad(kind, p, x1, x2):
     for j in range(d - 1, 0, -1):
         acc = j * p[j] + acc * x1
     return (acc if d > 0 else 0.0), 0.0
+
+
+def grid_row(p, k, w0, w1, w2, w3):
+    """w0 p[k] + w1 p[k + 1] + w2 p[k + 2] + w3 p[k + 3]: four coefficients of one row."""
+    return w0 * p[k] + w1 * p[k + 1] + w2 * p[k + 2] + w3 * p[k + 3]
+
+
+def grid_point(p, x1, x2, deriv):
+    """(psi, 0, 0) (deriv = 0) or (0, dpsi/dx1, dpsi/dx2) (deriv = 1) of a GRID field.
+
+    p = [nx, ny, x0, y0, h, outside, outside_value, c]: nx x ny data nodes at
+    (x0 + i h, y0 + j h), c the B-spline coefficients on the (nx + 2) x (ny + 2) nodes
+    i, j = -1 .. n (row-major, row j + 1 first), so that
+
+        psi(x) = sum_{i, j} c_ij B((x1 - x0)/h - i) B((x2 - y0)/h - j),
+
+    B the cubic B-spline: a C^2 piecewise cubic with exact derivatives.  A point of
+    the cell [i, i + 1] x [j, j + 1] (the last cell closed) uses the 4 x 4 coefficients
+    i - 1 .. i + 2, j - 1 .. j + 2 with the weights of B at t - 1, t, t + 1, t + 2,
+    t in [0, 1] the offset in the cell.  Outside [x0, x0 + (nx - 1) h] x [y0, y0 +
+    (ny - 1) h] by more than GRID_SLACK cells (rounding of the coordinates; within it the
+    edge cell's cubic continues) or for a NaN position: outside = OUTSIDE_ERROR gives NaN in all three
+    entries (the callers report the position and the extent), OUTSIDE_CLAMP evaluates
+    at the nearest point of the grid (the derivative across the edge is then 0),
+    OUTSIDE_VALUE gives (outside_value, 0, 0)."""
+    nx, ny, h = int(p[0]), int(p[1]), p[4]
+    u = (x1 - p[2]) / h
+    v = (x2 - p[3]) / h
+    nan = math.nan
+    if u != u or v != v:
+        return nan, nan, nan
+    gu = 1.0
+    gv = 1.0
+    if not (-GRID_SLACK <= u <= nx - 1.0 + GRID_SLACK and -GRID_SLACK <= v <= ny - 1.0 + GRID_SLACK):
+        mode = p[5]
+        if mode == OUTSIDE_VALUE:
+            return (p[6] if deriv == 0 else 0.0), 0.0, 0.0
+        if mode != OUTSIDE_CLAMP:
+            return nan, nan, nan
+        if u < 0.0:
+            u, gu = 0.0, 0.0
+        elif u > nx - 1.0:
+            u, gu = nx - 1.0, 0.0
+        if v < 0.0:
+            v, gv = 0.0, 0.0
+        elif v > ny - 1.0:
+            v, gv = ny - 1.0, 0.0
+    i = max(min(int(math.floor(u)), nx - 2), 0)
+    j = max(min(int(math.floor(v)), ny - 2), 0)
+    t = u - i
+    s = v - j
+    t2, s2 = t * t, s * s
+    a = 1.0 - t
+    b = 1.0 - s
+    # B(t + 1), B(t), B(t - 1), B(t - 2) for the nodes i - 1 .. i + 2 (and likewise in s)
+    wu0, wu1, wu2, wu3 = (a * a * a / 6.0, (3.0 * t2 * t - 6.0 * t2 + 4.0) / 6.0,
+                          (-3.0 * t2 * t + 3.0 * t2 + 3.0 * t + 1.0) / 6.0, t2 * t / 6.0)
+    wv0, wv1, wv2, wv3 = (b * b * b / 6.0, (3.0 * s2 * s - 6.0 * s2 + 4.0) / 6.0,
+                          (-3.0 * s2 * s + 3.0 * s2 + 3.0 * s + 1.0) / 6.0, s2 * s / 6.0)
+    stride = nx + 2
+    k = GRID_HEADER + j * stride + i          # coefficient (i - 1, j - 1): padded index (i, j)
+    if deriv == 0:
+        return (wv0 * grid_row(p, k, wu0, wu1, wu2, wu3)
+                + wv1 * grid_row(p, k + stride, wu0, wu1, wu2, wu3)
+                + wv2 * grid_row(p, k + 2 * stride, wu0, wu1, wu2, wu3)
+                + wv3 * grid_row(p, k + 3 * stride, wu0, wu1, wu2, wu3)), 0.0, 0.0
+    du0, du1, du2, du3 = -0.5 * a * a, 1.5 * t2 - 2.0 * t, -1.5 * t2 + t + 0.5, 0.5 * t2
+    dv0, dv1, dv2, dv3 = -0.5 * b * b, 1.5 * s2 - 2.0 * s, -1.5 * s2 + s + 0.5, 0.5 * s2
+    g1 = 0.0
+    g2 = 0.0
+    for r in range(4):
+        kr = k + r * stride
+        wr = wv0 if r == 0 else wv1 if r == 1 else wv2 if r == 2 else wv3
+        dr = dv0 if r == 0 else dv1 if r == 1 else dv2 if r == 2 else dv3
+        g1 += wr * grid_row(p, kr, du0, du1, du2, du3)
+        g2 += dr * grid_row(p, kr, wu0, wu1, wu2, wu3)
+    return 0.0, gu * g1 / h, gv * g2 / h
 
 
 def psi_points(kind, p, x1, x2, out):

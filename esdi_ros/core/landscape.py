@@ -39,7 +39,16 @@ the result at a region point q is exact up to
 
 Measured against the quadrature :func:`averaging.psi_bar` (test_landscape.py): for
 eq. (36), disk radii 1/2 and 1, [-12, 12]^2, 241 x 241: |FFT - quadrature| < 1e-12.
-Other manifolds use the cone quadrature :func:`averaging.psi_bar` at every grid point.
+Other manifolds use the cone quadrature :func:`averaging.psi_bar` at every grid point,
+and so does a ``grid`` field (a map, :class:`~esdi_ros.core.fields.GridField`) for every
+manifold: the FFT would sample psi on the padded periodic box, ~14 m beyond the region for
+eq. (36), where a map has no data (its extension by ``outside: clamp`` or ``value`` is
+not continuous in the gradient, and a jump at the grid's edge spreads Gibbs oscillations
+into the region), and its trigonometric interpolant of the samples is not the spline the
+sensor measures; the quadrature averages exactly that spline.  ``method='fft'`` with a
+grid field is an error.  psi_bar_M needs psi on the region grown by the extent of M: for
+a grid with ``outside: error`` that must lie in the grid (:func:`check_inside`; the
+default region is cut to it).
 
 Critical points (:func:`critical_points`)
 -----------------------------------------
@@ -186,11 +195,33 @@ class Region:
 def default_region(field: Field, manifold: Manifold, start) -> Region:
     """The square around psi's global maximizer q_psi that ``esdi landscape`` and the
     field_map node use by default: half-width max(4 extent(M), 4/3 |q(0) - q_psi|_inf),
-    rounded up to whole metres ([-12, 12]^2 for Fig. 4: q(0) = (-9, 7))."""
+    rounded up to whole metres ([-12, 12]^2 for Fig. 4: q(0) = (-9, 7)); for a field with
+    a domain (:meth:`Field.domain`: a grid with outside = error) cut to the domain shrunk
+    by the extent of M, so that psi_bar_M is defined on all of it."""
     star = field.global_maximizer()
     start = np.asarray(start, dtype=float)
     half = float(np.ceil(max(4.0 * manifold.extent, 4.0 / 3.0 * float(np.max(np.abs(start - star))))))
-    return Region(star[0] - half, star[0] + half, star[1] - half, star[1] + half)
+    box = [star[0] - half, star[0] + half, star[1] - half, star[1] + half]
+    dom = field.domain()
+    if dom is not None:
+        e = manifold.extent
+        box = [max(box[0], dom[0] + e), min(box[1], dom[1] - e), max(box[2], dom[2] + e), min(box[3], dom[3] - e)]
+    return Region(*box)
+
+
+def check_inside(field: Field, manifold: Manifold, region: Region) -> None:
+    """psi_bar_M on ``region`` needs psi on the region grown by M's extent: raise
+    ParameterError if that leaves the field's domain (a ``grid`` field with outside =
+    error, :meth:`Field.domain`)."""
+    dom = field.domain()
+    if dom is None:
+        return
+    e = manifold.extent
+    if region.x0 - e < dom[0] or region.x1 + e > dom[1] or region.y0 - e < dom[2] or region.y1 + e > dom[3]:
+        raise ParameterError(
+            f'region = {region.x0:g} {region.x1:g} {region.y0:g} {region.y1:g}: psi_bar_M there needs psi up '
+            f'to the extent of M ({e:g} m) beyond it, outside the grid x in [{dom[0]:g}, {dom[1]:g}] m, y in '
+            f'[{dom[2]:g}, {dom[3]:g}] m (choose a smaller region or field.outside clamp / value)', 'region')
 
 
 def _check_grid(n):
@@ -261,7 +292,11 @@ def psi_bar_grid(field: Field, manifold: Manifold, region: Region, n,
     A = affine_matrix(manifold)
     if method == 'fft' and A is None:
         raise ParameterError(f'the FFT needs a disk or an ellipse, not a {manifold.kind} curve')
-    if A is not None and method != 'quadrature':
+    if method == 'fft' and not field.fft_ok:
+        raise ParameterError(f'the FFT samples psi on a periodic box beyond the region; a {field.name} '
+                             'field has no data there: use the quadrature')
+    check_inside(field, manifold, region)
+    if A is not None and method != 'quadrature' and field.fft_ok:
         dx, dy = x[1] - x[0], y[1] - y[0]
         pad = max(manifold.extent, 0.25 * region.size)
         while True:

@@ -26,7 +26,9 @@ class Spec:
     ``low``/``high`` bound numbers (and every element of number arrays);
     ``low_open``/``high_open`` make a bound strict.  ``length`` fixes an array's length,
     ``min_length`` bounds it from below.  ``choices`` restricts strings.
-    ``read_only`` parameters cannot change while a node runs.
+    ``read_only`` parameters cannot change while a node runs.  ``path``: a file path that
+    a relative value gives relative to the directory of the parameter file that sets it
+    (the scenario loader and the nodes resolve it, :mod:`esdi_ros.core.scenario`).
     """
 
     name: str
@@ -41,6 +43,7 @@ class Spec:
     length: int | None = None
     min_length: int = 0
     read_only: bool = True
+    path: bool = False
 
     @property
     def type(self) -> str:
@@ -242,6 +245,12 @@ NODE_SPECS: dict[str, list[Spec]] = {
         _s('compression', 'zstd', 'chunk compression', choices=('zstd', 'lz4', 'none')),
         _s('queue_depth', 1000, 'depth of each subscription queue (keep last)', 'messages', low=1),
         _s('fsync', False, 'fsync the bag after every chunk (survives power loss; slower)'),
+        _s('max_bag_size', 0, 'split the bag (as ros2 bag record --max-bag-size): start the next file '
+           '<name>_<i>.mcap once the current one holds this many bytes and a chunk; 0 = no split, else >= 1024',
+           'bytes', low=0),
+        _s('max_bag_duration', 0.0, 'split the bag (as ros2 bag record --max-bag-duration): start the next '
+           "file before a message more than this much log time after the file's first; 0 = no split", 's',
+           low=0.0),
         SAMPLE_RATE,
         MODE,
     ],
@@ -282,6 +291,21 @@ FIELD_SPECS: dict[str, list[Spec]] = {
         _s('field.centres_y', [0.0], 'source centres, second coordinate', 'm', min_length=1),
         _s('field.widths', [1.0], 'standard deviations of the sources', 'm', low=0.0, low_open=True,
            min_length=1),
+    ],
+    # gridded maps (issue 12): see esdi_ros/core/gridmaps.py
+    'grid': [
+        _s('field.file', '', 'the map: .npy, .npz, .csv (rows along y, the first at the origin) or a ROS '
+           "map-server .yaml (PGM/PNG image); relative to the parameter file's directory", path=True),
+        _s('field.array', '', 'the array of a .npz file (empty: its only one)'),
+        _s('field.origin', [0.0, 0.0], 'position of the centre of cell [0, 0] of an array (a map-server '
+           'YAML has its own)', 'm', length=2),
+        _s('field.resolution', 1.0, 'spacing of the cells of an array (a map-server YAML has its own)', 'm',
+           low=0.0, low_open=True),
+        _s('field.value_min', 0.0, 'map image: the signal of grey level 0', 'signal units'),
+        _s('field.value_max', 1.0, 'map image: the signal of the brightest grey level', 'signal units'),
+        _s('field.outside', 'error', 'outside the grid: error (the run stops naming the position), clamp '
+           '(the value at the nearest grid point) or value (outside_value)', choices=('error', 'clamp', 'value')),
+        _s('field.outside_value', 0.0, 'psi outside the grid when outside = value', 'signal units'),
     ],
 }
 FIELD_TYPE = _s('field.type', 'paper_eq36', 'signal field psi', choices=tuple(FIELD_SPECS))

@@ -41,15 +41,84 @@ SHARED = '/**'
 MIN_SAMPLES_PER_DITHER_PERIOD = 20
 
 
+# -- reading parameter files ---------------------------------------------------------------
+
+class DuplicateKeyError(yaml.constructor.ConstructorError):
+    """A key given twice in one mapping of a parameter file (``line`` is the second one, 1-based)."""
+
+    def __init__(self, key, first: int, second: int, mark):
+        super().__init__(problem=f'key {key!r} given twice in one mapping (lines {first} and {second}); '
+                         'each key may appear once', problem_mark=mark)
+        self.key, self.lines = key, (first, second)
+
+
+class ParamFileLoader(yaml.SafeLoader):
+    """PyYAML's safe loader, as strict as a ROS 2 parameter file needs: a key given twice in
+    one mapping is an error (PyYAML and rcl silently keep one value), and so is an alias
+    ``*name`` (rcl's parser refuses them: "Will not support aliasing")."""
+
+    def compose_node(self, parent, index):
+        if self.check_event(yaml.AliasEvent):
+            event = self.peek_event()
+            raise yaml.composer.ComposerError(
+                None, None, f'alias *{event.anchor} is not allowed: ROS 2 parameter files do not support '
+                'YAML aliases; write the value out', event.start_mark)
+        return super().compose_node(parent, index)
+
+    def construct_mapping(self, node, deep=False):
+        if isinstance(node, yaml.MappingNode):
+            seen = {}
+            for key_node, _ in node.value:
+                if key_node.tag == 'tag:yaml.org,2002:merge':
+                    continue                    # '<<': merged keys may be overridden
+                key = self.construct_object(key_node, deep=True)
+                line = key_node.start_mark.line + 1
+                try:
+                    if key in seen:
+                        raise DuplicateKeyError(key, seen[key], line, key_node.start_mark)
+                    seen[key] = line
+                except TypeError:               # unhashable: the safe loader's own error follows
+                    continue
+        return super().construct_mapping(node, deep)
+
+
+def yaml_error_text(err: yaml.YAMLError) -> str:
+    """One line from a PyYAML error: 'line L, column C: problem (context at line L0)'."""
+    mark = getattr(err, 'problem_mark', None)
+    problem = getattr(err, 'problem', None)
+    if problem is None:                         # a ReaderError (a character YAML does not allow)
+        return ' '.join(str(err).split())
+    text = f'line {mark.line + 1}, column {mark.column + 1}: {problem}' if mark is not None else problem
+    ctx, cmark = getattr(err, 'context', None), getattr(err, 'context_mark', None)
+    if ctx:
+        text += f' ({ctx}' + (f' at line {cmark.line + 1}, column {cmark.column + 1})' if cmark else ')')
+    return ' '.join(text.split())
+
+
+def read_yaml(text: str, source: str):
+    """Parse ``text`` (one YAML document) with :class:`ParamFileLoader`; errors name
+    ``source`` and the line (:class:`ScenarioError`)."""
+    try:
+        return yaml.load(text, Loader=ParamFileLoader)
+    except DuplicateKeyError as err:
+        raise ScenarioError(f'{source}: line {err.lines[1]}: {err.problem}') from None
+    except yaml.YAMLError as err:
+        raise ScenarioError(f'{source}: not valid YAML: {yaml_error_text(err)}') from None
+    except RecursionError:
+        raise ScenarioError(f'{source}: not a parameter file: nested too deeply') from None
+
+
 def flatten(d: dict, prefix: str = '') -> dict:
     """Nested parameter mappings -> dotted names, as rcl reads a parameter file."""
-    out = {}
+    return dict(_leaves(d, prefix))
+
+
+def _leaves(d: dict, prefix: str = '') -> list:
+    """(dotted name, value) of every leaf of the nested mappings ``d``, repeats kept."""
+    out = []
     for k, v in d.items():
         key = f'{prefix}{k}'
-        if isinstance(v, dict):
-            out.update(flatten(v, key + '.'))
-        else:
-            out[key] = v
+        out += _leaves(v, key + '.') if isinstance(v, dict) else [(key, v)]
     return out
 
 
@@ -200,15 +269,31 @@ def load(path, overrides: Iterable[str] = ()) -> Scenario:
     """Read and validate a scenario file; ``overrides`` are ``node.param=value`` strings."""
     path = os.fspath(path)
     try:
-        with open(path, encoding='utf-8') as fh:
-            doc = yaml.safe_load(fh)
+        with open(path, 'rb') as fh:
+            data = fh.read()
     except FileNotFoundError:
         raise ScenarioError(f'{path}: no such scenario file') from None
+    except IsADirectoryError:
+        raise ScenarioError(f'{path}: is a directory, not a scenario file') from None
     except OSError as err:
         raise ScenarioError(f'{path}: cannot read: {err.strerror}') from err
-    except yaml.YAMLError as err:
-        raise ScenarioError(f'{path}: not valid YAML: {" ".join(str(err).split())}') from err
-    return _build(doc, path, overrides)
+    return _build(read_yaml(decode_text(data, path), path), path, overrides)
+
+
+def decode_text(data: bytes, source: str) -> str:
+    """``data`` as UTF-8 text (a BOM allowed), or a :class:`ScenarioError` naming the line
+    of the first byte that is not: a parameter file is a YAML text file."""
+    try:
+        text = data.decode('utf-8-sig')
+    except UnicodeDecodeError as err:
+        line = data[:err.start].count(b'\n') + 1
+        raise ScenarioError(f'{source}: not a text file: line {line} (byte {err.start}) is not UTF-8 '
+                            f'({data[err.start:err.start + 1]!r}); a scenario file is YAML text in UTF-8') from None
+    if '\0' in text:
+        line = text[:text.index('\0')].count('\n') + 1
+        raise ScenarioError(f'{source}: not a text file: line {line} holds a NUL byte; a scenario file is YAML '
+                            'text in UTF-8')
+    return text
 
 
 def from_document(doc: dict, source: str = '<dict>', overrides: Iterable[str] = ()) -> Scenario:
@@ -227,9 +312,12 @@ def parse_override(text: str) -> tuple[str, str, Any]:
         node, param = key.split('.', 1)
         node = node.strip().lstrip('/')
     try:
-        value = yaml.safe_load(raw)
-    except yaml.YAMLError:
-        raise ParameterError(f'--set {text!r}: the value is not valid YAML') from None
+        value = yaml.load(raw, Loader=ParamFileLoader)
+    except yaml.YAMLError as err:
+        raise ParameterError(f'--set {text!r}: the value is not valid YAML ({yaml_error_text(err)}); expected a '
+                             'YAML value such as 2.0, true, text or [1.0, 2.0]') from None
+    except RecursionError:
+        raise ParameterError(f'--set {text!r}: the value is nested too deeply') from None
     return node, param.strip(), value
 
 
@@ -246,8 +334,26 @@ def _sections(doc, source):
                 or not isinstance(body['ros__parameters'], dict):
             raise ScenarioError(f'{source}: section {name!r} must contain exactly one key, '
                                 'ros__parameters, holding a mapping')
+        if key in out:
+            raise ScenarioError(f'{source}: section {name!r}: node {key!r} given twice (as {key!r} and '
+                                f'{"/" + key!r}); give each node one section')
         out[key] = flatten(body['ros__parameters'])
+        nested = [k for k, _ in _leaves(body['ros__parameters'])]
+        if len(out[key]) != len(nested):
+            twice = sorted({k for k in nested if nested.count(k) > 1})[0]
+            raise ScenarioError(f'{source}: {key}.{twice}: parameter given twice (as a dotted key and nested); '
+                                'give each parameter once')
     return out
+
+
+def resolve_path(value: str, source: str | None) -> str:
+    """A file-path parameter (``Spec.path``): a relative path is relative to the directory of
+    the scenario file ``source`` (made absolute, so that the generated parameter files and
+    the bags name the same file); ``source`` None (a ``--set`` override) or no file: as
+    given, relative to the working directory."""
+    if value and source and not os.path.isabs(value) and os.path.isfile(source):
+        return os.path.join(os.path.dirname(os.path.abspath(source)), value)
+    return value
 
 
 def _build(doc, source, overrides=(), strict=True) -> Scenario:
@@ -314,6 +420,8 @@ def _build(doc, source, overrides=(), strict=True) -> Scenario:
                 shared_used.add(key)
             is_override = key in mine or key in shared_over
             vals[key] = table[key].validate(value, where, strict and not is_override)
+            if table[key].path:
+                vals[key] = resolve_path(vals[key], None if is_override else source)
         for spec in table.values():
             if spec.name not in vals and spec.name != 'use_sim_time':
                 vals[spec.name] = tuple(spec.default) if isinstance(spec.default, list) else spec.default

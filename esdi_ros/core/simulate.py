@@ -23,7 +23,7 @@ import numpy as np
 from scipy.integrate import solve_ivp
 
 from . import digital, dynamics, graphs, kernels
-from .errors import ParameterError
+from .errors import FieldDomainError, ParameterError
 from .scenario import Scenario
 from .sensor import SensorNoise
 
@@ -103,6 +103,22 @@ class Trajectory:
                              sc.field().global_maximizer(), periods)
 
 
+def check_domain(sc: Scenario, t, q, y=None) -> None:
+    """Raise :class:`FieldDomainError` if the run left the field's domain: psi is NaN there
+    (a ``grid`` field with outside = error, :func:`esdi_ros.core.kernels.grid_point`), and
+    the NaN then runs through the loop, so a finite last sample means a whole run inside
+    (one test per run, none in the loop).  The message names the first position where psi
+    (``y``, else the next position ``q``) is not finite."""
+    last = y[-1] if y is not None else q[-1].sum()
+    if np.isfinite(last) and (y is None or np.isfinite(q[-1]).all()):
+        return
+    bad = ~np.isfinite(y) if y is not None else ~np.isfinite(q).all(axis=-1)
+    k = int(np.argmax(bad))
+    if y is None:
+        k = max(k - 1, 0)
+    raise FieldDomainError(f'{sc.field().outside_message(q[k])} at t = {t[k]:.6g} s')
+
+
 def _steps(sc: Scenario, duration):
     if duration is not None:
         if not (np.isfinite(duration) and duration > 0):
@@ -169,6 +185,7 @@ def run_ss_digital(sc: Scenario, duration: float | None = None, per_node: bool =
     out = np.empty((n, 8))
     seconds = _run_loop('ss_run', args, out, per_node)
     q, v, y, eta, f = out[:, 0:2], out[:, 2:4], out[:, 4], out[:, 5], out[:, 6:8]
+    check_domain(sc, np.arange(n) * sc.h, q, y)
     return Trajectory(np.arange(n) * sc.h, {'q': q, 'v': v, 'y': y, 'eta': eta, 'y_hp': y - eta, 'f': f},
                       sc, 'digital', {'q': state[0:2], 'v': state[2:4], 'eta': float(state[4])}, seconds)
 
@@ -210,6 +227,7 @@ def run_ss_continuous(sc: Scenario, duration: float | None = None, method: str =
     sol = _solve(rhs, t, x0, method, rtol, atol, max_step=sc.dither_period() / 20)
     x = sol.y.T
     y = sc.field().psi(x[:, 0:2])
+    check_domain(sc, t, x[:, 0:2], y)
     return Trajectory(t[:n], {'q': x[:n, 0:2], 'v': x[:n, 2:4], 'eta': x[:n, 4], 'y': y[:n],
                               'y_hp': y[:n] - x[:n, 4], 'f': law.force(t[:n], y[:n] - x[:n, 4])},
                       sc, f'continuous ({method})', {'q': x[n, 0:2], 'v': x[n, 2:4], 'eta': x[n, 4]},
@@ -236,6 +254,7 @@ def run_ss_averaged(sc: Scenario, duration: float | None = None, rtol: float = 1
     t = np.arange(n + 1) * h
     sol = _solve(rhs, t, x0, 'RK45', rtol, atol)
     x = sol.y.T
+    check_domain(sc, t, x[:, 0:2])
     return Trajectory(t[:n], {'q': x[:n, 0:2], 'v': x[:n, 2:4], 'eta': x[:n, 4]}, sc, 'averaged',
                       {'q': x[n, 0:2], 'v': x[n, 2:4], 'eta': x[n, 4]}, sol.compute_s)
 
@@ -326,6 +345,33 @@ class BatchProblem:
         st = self.initial_state(lo, hi)
         self.advance(st, 0, self.steps)
         return st
+
+    def first_exit(self, b: int) -> tuple:
+        """(sample k, position q_k) where trajectory b first met a NaN psi (left a grid
+        field's domain): the trajectory again, one sample per kernel call from the state
+        before the slice in which it became NaN.  Only on that error path."""
+        st = self.initial_state(b, b + 1)
+        for k0 in range(0, self.steps, BATCH_SLICE):
+            before = (st.x.copy(), st.acc.copy(), st.acc2.copy())
+            self.advance(st, k0, min(self.steps, k0 + BATCH_SLICE))
+            if not np.isfinite(st.x).all():
+                st.x[:], st.acc[:], st.acc2[:] = before
+                for k in range(k0, self.steps):
+                    q = st.x[0, 0:2].copy()
+                    self.advance(st, k, k + 1)
+                    if not np.isfinite(st.x).all():
+                        return k, q
+        return self.steps, st.x[0, 0:2].copy()
+
+    def check_domain(self, x, field_message) -> None:
+        """Raise FieldDomainError if a trajectory's final state x (B, 5) is not finite,
+        naming the first such trajectory's first position outside (``field_message(q)``)."""
+        if np.isfinite(x).all():
+            return
+        b = int(np.argmax(~np.isfinite(x).all(axis=1)))
+        k, q = self.first_exit(b)
+        raise FieldDomainError(f'{field_message(q)} at t = {k * self.h:.6g} s (batch trajectory {b}: '
+                               f'q(0) = ({self.q0[b, 0]:g}, {self.q0[b, 1]:g}) m, dither scale {self.scale[b]:g})')
 
     def result(self, states, compute_s: float) -> BatchResult:
         """The :class:`BatchResult` of chunk states that cover 0 .. B-1 in order."""
@@ -431,6 +477,7 @@ def run_batch(sc: Scenario, initial_positions=None, scales=None, duration: float
     seconds = time.perf_counter() - t0
     if bar is not None:
         bar.close()
+    problem.check_domain(np.concatenate([st.x for st in states]), sc.field().outside_message)
     return problem.result(states, seconds)
 
 

@@ -130,6 +130,27 @@ def _params_sections(node, argv) -> tuple:
     return wild, mine, elsewhere, exact
 
 
+def _setting_file(node, name: str, argv):
+    """The last --params-file whose sections that apply to ``node`` set ``name`` (rcl: the
+    last file wins), or None (a -p argument, or the default): the file a relative path
+    parameter is relative to (:func:`esdi_ros.core.scenario.resolve_path`)."""
+    files, inline = _ros_args(argv)
+    if name in inline:
+        return None
+    fqn, found = node.get_fully_qualified_name(), None
+    for path in files:
+        try:
+            with open(path, encoding='utf-8') as fh:
+                doc = yaml.safe_load(fh) or {}
+        except (OSError, yaml.YAMLError):
+            continue
+        for section, body in doc.items() if isinstance(doc, dict) else ():
+            if _section_pattern(str(section)).match(fqn) and isinstance(body, dict) \
+                    and name in flatten(body.get('ros__parameters') or {}):
+                found = path
+    return found
+
+
 def scenario_of(path: str, argv):
     """The scenario of a node that stores or shows it (recorder, field_map):
     ``scenario_file`` = ``path``, else the first --params-file of the command line that is
@@ -178,6 +199,9 @@ def declare_parameters(node, key: str, argv=None) -> dict:
     for spec in specs_for(key, values):
         if spec.name not in values:
             declare(spec)
+    for spec in specs_for(key, values):
+        if spec.path and values[spec.name]:
+            values[spec.name] = scenario.resolve_path(values[spec.name], _setting_file(node, spec.name, argv))
     declared = set(values) | {'use_sim_time'}
     wild, mine, elsewhere, exact = _params_sections(node, argv)
     if elsewhere and not exact:

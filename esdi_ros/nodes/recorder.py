@@ -41,7 +41,9 @@ config files, and the params.yaml ``esdi run`` gives every node;
 
 Ending: SIGINT (Ctrl-C) or SIGTERM stops taking new work, records what is still
 queued (until the subscriptions are quiet for 0.2 s, at most 3 s), then finishes the
-bag (last chunk, summary, metadata.yaml).  Every ``chunk_size`` bytes or
+bag (last chunk, summary, metadata.yaml).  ``max_bag_size`` / ``max_bag_duration`` split
+the bag into several files as ``ros2 bag record`` does (:class:`esdi_ros.core.bag.BagWriter`;
+each file finished when the next starts).  Every ``chunk_size`` bytes or
 ``flush_interval`` seconds a chunk is handed to the OS, so a SIGKILL loses at most the
 last chunk (``esdi bag repair`` finishes such a bag).  A write error (disk full) stops
 the recorder with a one-line error; what was written stays readable.  Exit codes: 0,
@@ -141,7 +143,8 @@ class Recorder(Node):
         self.depth = p['queue_depth']
         self.topics = list(dict.fromkeys(self.resolve_topic_name(t) for t in default_topics(p['topics'], sc)))
         self.writer = bag.BagWriter(p['bag'], chunk_size=p['chunk_size'], compression=p['compression'],
-                                    attachments=attachments, fsync=p['fsync'],
+                                    attachments=attachments, fsync=p['fsync'], max_bag_size=p['max_bag_size'],
+                                    max_bag_duration=p['max_bag_duration'],
                                     custom_data={'esdi_ros.mode': self.mode,
                                                  'esdi_ros.sample_rate_hz': repr(1.0 / self.h)})
         self.flush_interval = p['flush_interval']
@@ -249,7 +252,9 @@ class Recorder(Node):
             counts = ', '.join(f'{t} {self.count.get(t, 0)}' for t in self.topics)
             resync = ('; count restarted at the latest /clock: ' + ', '.join(
                 f'{t} {n}x' for t, n in sorted(self.resyncs.items()))) if self.resyncs else ''
-            print(f'{NODE}: wrote {meta["message_count"]} messages to {self.writer.path} ({counts}){resync}',
+            files = len(meta['relative_file_paths'])
+            split = f' in {files} files' if files > 1 else ''
+            print(f'{NODE}: wrote {meta["message_count"]} messages to {self.writer.path}{split} ({counts}){resync}',
                   file=sys.stderr)
         return 0
 

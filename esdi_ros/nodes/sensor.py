@@ -2,10 +2,12 @@
 
 Subscribes ``position`` (geometry_msgs/PointStamped, q_k at t_k), publishes ``signal``
 (std_msgs/Float64, y_k).  psi is the scenario's field (``field.type``, ``field.*``:
-eq. 36 ``paper_eq36``, ``gaussians``); ``noise_std`` > 0 adds N(0, noise_std^2) noise from
+eq. 36 ``paper_eq36``, ``gaussians``, a gridded map ``grid``); ``noise_std`` > 0 adds N(0, noise_std^2) noise from
 ``numpy.random.default_rng(noise_seed)``, one draw per sample
 (:class:`esdi_ros.core.sensor.SensorNoise`): the same seed gives the same sequence as
-``esdi simulate``.
+``esdi simulate``.  A ``grid`` field with ``outside: error`` gives NaN outside the map: the
+node then publishes nothing and stops the run with one line naming the position and the
+grid's extent (as ``esdi simulate`` does offline).
 """
 from __future__ import annotations
 
@@ -32,7 +34,7 @@ class Sensor(runtime.EsdiNode):
         self.field = field_of(p)
         if self.field.dim != 2:
             raise ParameterError(f"field.type = {p['field.type']!r}: the sensor measures a 2-D field; "
-                                 "expected 'paper_eq36' or 'gaussians'")
+                                 "expected 'paper_eq36', 'gaussians' or 'grid'")
         self.noise = SensorNoise.from_params(p)
         self.samples = 0
         self.pub = self.create_publisher(Float64, 'signal', data_qos())
@@ -42,6 +44,9 @@ class Sensor(runtime.EsdiNode):
     def on_position(self, data: bytes):
         _, x1, x2, _ = read_stamped(data)
         y = self.field.psi_point((x1, x2)) + self.noise.sample()
+        if y != y:                                  # NaN: outside a grid field's extent
+            self.fail(self.field.outside_message((x1, x2)) + f' (sample {self.samples})')
+            return
         self.pub.publish(float64(y))
         self.samples += 1
 

@@ -46,6 +46,7 @@ from __future__ import annotations
 
 import ctypes
 import json
+import math
 import os
 import sys
 import threading
@@ -62,7 +63,8 @@ from .messages import clock, step_stamp_ns
 from .readiness import ReadinessMonitor
 from .runtime import EsdiNode
 
-__all__ = ['SteppingPlant', 'tick_statistics', 'PROGRESS_PERIOD', 'ACK_TIMEOUT', 'SENT_RING', 'MAX_CATCH_UP']
+__all__ = ['SteppingPlant', 'RunningStats', 'tick_statistics', 'PROGRESS_PERIOD', 'ACK_TIMEOUT', 'SENT_RING',
+           'MAX_CATCH_UP']
 
 #: wall-clock seconds between progress lines
 PROGRESS_PERIOD = 1.0
@@ -159,7 +161,10 @@ class SteppingPlant(EsdiNode):
         # realtime bookkeeping
         self.held = ((0.0, 0.0), -1)                       # the input applied (zero-order hold), its sample
         self.sent_wall = np.zeros(SENT_RING)               # wall time sample k was sent, at k % SENT_RING
-        self.lags, self.ages, self.latencies = [], [], []
+        # O(1) memory: a realtime run of any length keeps its bookkeeping constant (bench/soak.py)
+        self.lags = RunningStats(threshold=self.period / 2)  # s after its slot, per step (above: late)
+        self.ages = RunningStats(threshold=0.5)            # samples, per step (above: stale)
+        self.latencies = RunningStats()                    # s, round trip per input taken
         self.forces_received = self.forces_out_of_order = 0
 
     # -- start ---------------------------------------------------------------------------
@@ -211,7 +216,7 @@ class SteppingPlant(EsdiNode):
             return
         self.held = (u, j)
         self.last_force_wall = now
-        self.latencies.append(now - self.sent_wall[j % SENT_RING])
+        self.latencies.add(now - self.sent_wall[j % SENT_RING])
 
     def realtime_loop(self):
         """The realtime thread (module docstring): sleep to the next deadline, run every
@@ -230,9 +235,9 @@ class SteppingPlant(EsdiNode):
                 for _ in range(min(max(due - self.k, 1), MAX_CATCH_UP)):
                     if self.state != 'running':
                         break
-                    self.lags.append(now - (self.t_timer + (self.k + 1) * self.period))
+                    self.lags.add(now - (self.t_timer + (self.k + 1) * self.period))
                     u, j = self.held
-                    self.ages.append(self.k - j)         # 0: the input of sample k is here
+                    self.ages.add(self.k - j)            # 0: the input of sample k is here
                     self.advance(u)
         except Exception as err:                         # noqa: BLE001 -- reported, the run ends
             if self.state != 'stopped' and self.exit_code is None:
@@ -328,14 +333,13 @@ class SteppingPlant(EsdiNode):
         s = {'node': self.get_name(), 'mode': self.mode, 'steps': self.n, 'h': self.h, 't_end': self.n * self.h,
              **final, 'wall_s': wall, 'steps_per_s': self.n / wall, 'real_time_factor': self.n * self.h / wall}
         if self.mode == 'realtime':
-            s.update(tick_statistics(self.lags, self.period, self.slot))
-            ages = np.array(self.ages)
-            lat = np.array(self.latencies) if self.latencies else np.zeros(1)
+            s.update(tick_statistics_of(self.lags, self.period, self.slot))
+            ages, lat = self.ages, self.latencies
             s.update({'target_rate_hz': 1.0 / self.period, 'achieved_rate_hz': self.n / wall,
-                      'stale_steps': int(np.sum(ages >= 1)),
-                      'force_age_max_samples': int(ages.max()) if ages.size else 0,
-                      'force_age_mean_samples': float(ages.mean()) if ages.size else 0.0,
-                      'round_trip_ms_mean': float(lat.mean() * 1e3), 'round_trip_ms_max': float(lat.max() * 1e3),
+                      'stale_steps': ages.above,
+                      'force_age_max_samples': int(ages.max) if ages.n else 0,
+                      'force_age_mean_samples': ages.mean,
+                      'round_trip_ms_mean': lat.mean * 1e3, 'round_trip_ms_max': (lat.max if lat.n else 0.0) * 1e3,
                       'forces_received': self.forces_received, 'forces_out_of_order': self.forces_out_of_order,
                       'rt_priority': self.rt_priority, 'rt_priority_applied': self.rt_applied})
         return s
@@ -352,12 +356,47 @@ def tick_statistics(lags, period: float, slots: int) -> dict:
     that many steps); ``late_fraction`` = (late + missed) / slots; ``tick_jitter_ms``:
     standard deviation of the lags, ``tick_lag_ms_max`` the largest; ``behind_ms``: the
     lag of the last step."""
-    lags = np.asarray(lags, dtype=float)
-    if lags.size == 0:
+    stats = RunningStats(threshold=period / 2)
+    for lag in lags:
+        stats.add(float(lag))
+    return tick_statistics_of(stats, period, slots)
+
+
+def tick_statistics_of(lags: 'RunningStats', period: float, slots: int) -> dict:
+    """:func:`tick_statistics` of the lags collected in ``lags`` (threshold: half a period)."""
+    if lags.n == 0:
         return {'late_steps': 0, 'missed_slots': 0, 'late_fraction': 0.0, 'tick_jitter_ms': 0.0,
                 'tick_lag_ms_max': 0.0, 'behind_ms': 0.0}
-    late = int(np.sum(lags > period / 2))
-    missed = max(int(slots) - lags.size, 0)
-    return {'late_steps': late, 'missed_slots': missed, 'late_fraction': (late + missed) / max(slots, lags.size),
-            'tick_jitter_ms': float(np.std(lags) * 1e3), 'tick_lag_ms_max': float(np.max(lags) * 1e3),
-            'behind_ms': float(lags[-1] * 1e3)}
+    late = lags.above
+    missed = max(int(slots) - lags.n, 0)
+    return {'late_steps': late, 'missed_slots': missed, 'late_fraction': (late + missed) / max(slots, lags.n),
+            'tick_jitter_ms': lags.std * 1e3, 'tick_lag_ms_max': lags.max * 1e3, 'behind_ms': lags.last * 1e3}
+
+
+class RunningStats:
+    """Count, mean, standard deviation (Welford's update), maximum and last value of a stream
+    of numbers, and how many exceed ``threshold`` -- in constant memory, so the plant's
+    realtime bookkeeping does not grow with the run (a list per step grew the plant's
+    resident memory by ~14 % over 10 minutes at 200 Hz, bench/soak.py)."""
+
+    __slots__ = ('n', 'mean', '_m2', 'max', 'last', 'threshold', 'above')
+
+    def __init__(self, threshold: float = math.inf):
+        self.n, self.mean, self._m2, self.max, self.last = 0, 0.0, 0.0, -math.inf, 0.0
+        self.threshold, self.above = threshold, 0
+
+    def add(self, x: float):
+        self.n += 1
+        d = x - self.mean
+        self.mean += d / self.n
+        self._m2 += d * (x - self.mean)
+        if x > self.max:
+            self.max = x
+        if x > self.threshold:
+            self.above += 1
+        self.last = x
+
+    @property
+    def std(self) -> float:
+        """The population standard deviation (numpy's ``std``)."""
+        return math.sqrt(self._m2 / self.n) if self.n else 0.0

@@ -1,0 +1,62 @@
+"""The session-end check of test/conftest.py: a test session that leaves a process running
+or a Fast DDS shared-memory segment behind fails, names them and removes them (a pytest
+session of its own on a test file written here, with this conftest)."""
+import os
+import shutil
+import subprocess
+import sys
+import textwrap
+import time
+
+import pytest
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+
+LEAKY = '''
+import os, signal, subprocess, sys, time
+from esdi_ros import launch
+from esdi_ros.core import scenario
+
+def test_sigkill_without_clean_up(tmp_path):
+    sc = scenario.load({config!r})
+    params = sc.write_params_file(tmp_path / 'params.yaml')
+    p = subprocess.Popen([sys.executable, '-m', 'esdi_ros.nodes.highpass', '--ros-args', '--params-file', params])
+    deadline = time.monotonic() + 60
+    while len(launch.shm_files(p.pid)) < 2 and time.monotonic() < deadline:
+        time.sleep(0.1)
+    with open({locks!r}, 'w') as fh:
+        fh.write('\\n'.join(sorted(launch.owned_shm(launch.shm_files(p.pid), None))))
+    time.sleep(0.5)                          # the watch has seen it
+    p.kill()
+    p.wait()
+
+def test_process_left_running():
+    p = subprocess.Popen(['sleep', '300'], start_new_session=True)
+    with open({pidfile!r}, 'w') as fh:
+        fh.write(str(p.pid))
+    time.sleep(0.5)
+'''
+
+
+@pytest.mark.ros
+def test_a_session_that_leaks_fails_and_is_cleaned_up(tmp_path, config_dir):
+    shutil.copy(os.path.join(HERE, 'conftest.py'), tmp_path / 'conftest.py')
+    locks, pidfile = tmp_path / 'locks.txt', tmp_path / 'pid.txt'
+    (tmp_path / 'test_leaky.py').write_text(textwrap.dedent(LEAKY).format(
+        config=str(config_dir / 'fig4_disk_a1.yaml'), locks=str(locks), pidfile=str(pidfile)))
+    r = subprocess.run([sys.executable, '-m', 'pytest', '-q', '-p', 'no:cacheprovider', '--rootdir', str(tmp_path),
+                        str(tmp_path / 'test_leaky.py')], capture_output=True, text=True, timeout=300, cwd=tmp_path,
+                       env={**os.environ, 'ESDI_LEAKS_FATAL': '1'})
+    assert r.returncode == 1, r.stdout + r.stderr
+    assert '2 passed' in r.stdout and 'left behind by the test session' in r.stdout, r.stdout
+    owned = locks.read_text().split()
+    segment = [f for f in owned if not os.path.basename(f).startswith(('fastrtps_port', 'sem.'))]
+    assert len(segment) == 2, owned                           # the participant's segment and its lock
+    for f in segment:
+        assert f'Fast DDS shared memory left behind (now removed): {f}' in r.stdout, r.stdout
+    assert not [f for f in owned if os.path.exists(f)]
+    pid = int(pidfile.read_text())
+    assert f'process {pid} left running: sleep 300' in r.stdout, r.stdout
+    time.sleep(0.2)
+    from esdi_ros import launch
+    assert not launch.process_running(pid)
