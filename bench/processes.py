@@ -1,5 +1,6 @@
 """What the benches share for their child processes: they die with the bench, they are
-stopped (SIGINT, then SIGKILL) in a ``finally``, and the ROS ones start rclpy with a
+stopped (SIGINT, then SIGKILL and the removal of the Fast DDS shared memory a killed
+process leaves) in a ``finally``, and the ROS ones start rclpy with a
 quiet stop flag and the nodes' executor."""
 from __future__ import annotations
 
@@ -29,8 +30,8 @@ def stop_all(procs, grace: float = 10.0):
         try:
             p.wait(timeout=max(deadline - time.monotonic(), 0.1))
         except subprocess.TimeoutExpired:
-            p.kill()
-            p.wait()
+            from esdi_ros.launch import kill_and_clean
+            kill_and_clean(p)                     # SIGKILL, and the Fast DDS files it leaves
 
 
 def make_executor():
