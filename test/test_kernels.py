@@ -131,7 +131,7 @@ def test_noise_draws_equal_the_sensors_samples():
 
 # --- interpreted == compiled ----------------------------------------------------------------
 
-def _check_equal(name, py_args, c_args, n=1):
+def _check_equal(name, py_args, c_args):
     py, c = getattr(kernels, name), getattr(compiled, name)
     a, b = py(*py_args), c(*c_args)
     assert a == b, (name, py_args, a, b)

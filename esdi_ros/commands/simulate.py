@@ -117,7 +117,6 @@ def _batch(sc, args) -> int:
         if n < 1 or n != int(n):
             raise ParameterError(f'--scales N must be a whole number >= 1, got {n:g}')
         kw = {'scales': np.linspace(s0, s1, int(n))}
-    where = {}
     if args.workers is not None or args.scheduler is not None:
         from .. import sweeps
         if args.workers is not None:

@@ -156,7 +156,8 @@ class ForceLaw:
 
     @functools.cached_property
     def _point_kernel(self) -> tuple:
-        return tuple(tuple(a.tolist()) for a in self.kernel)
+        """:attr:`kernel` as tuples of Python floats, the manifold's from the manifold."""
+        return (tuple(self.kernel[0].tolist()), *self.manifold._point_kernel)
 
     def tau(self, t):
         return np.asarray(t, dtype=float) / self.epsilon + self.phase
