@@ -46,9 +46,9 @@ then, once they have exited, those with one (the recorder), which so receive eve
 message the others sent (inside one process the container keeps that order).  If any
 process exits before the plant has finished, or the plant fails, or the launcher gets
 Ctrl-C / SIGTERM, the same stop sequence runs at once; if the launcher itself is killed,
-each process gets SIGTERM from the kernel (PR_SET_PDEATHSIG).  When a process was killed
-(or died of a signal), the Fast DDS shared-memory files (``/dev/shm/fastrtps_*``) that any
-process of the run owned and left are removed unless another process still uses them (see
+each process gets SIGTERM from the kernel (PR_SET_PDEATHSIG).  When every process has
+ended, killed or not, the Fast DDS shared-memory files (``/dev/shm/fastrtps_*``) that any
+of them owned and left are removed unless another process still uses them (see
 :func:`owned_shm`; :func:`kill_and_clean` does the same for one process).  The SIGINT and
 SIGTERM handlers are installed whatever the launcher inherited (SIGINT ignored: a
 background job of a shell without job control).  The result names the node that failed
@@ -216,11 +216,15 @@ def discovery_range(value=None, env=None) -> str:
 # /dev/shm/fastrtps_<id> and, per listening port, /dev/shm/fastrtps_port<N>, each with a
 # lock file <name>_el that the owner holds open, and per port a named mutex
 # /dev/shm/sem.fastrtps_port<N>_mutex.  SIGINT/SIGTERM clean them up; SIGKILL leaves them
-# (0.5 MB a participant).  The launcher removes only what the killed process owned (it held
-# the _el open): its own segment, and port files and mutexes of the run's domain (ports
-# 7400 + 250 d .. 7400 + 250 d + 249, used by no one else), and only when no live process
-# maps or opens them.  Port files outside the domain's range (e.g. 7000 + participant index,
-# which processes of different domains share) are left.
+# (0.5 MB a participant).  Ports are of two kinds: those of the run's domain
+# (7400 + 250 d + ...) and 7000 + participant index, which participants of *every* domain on
+# the machine open and which Fast DDS removes when its count of users drops to zero.  A
+# user that was killed is never subtracted, and two processes of different runs that close
+# the same port at the same moment can both miss the last decrement (seen once in a few
+# hundred runs of the test suite): the file then stays, though no one uses it.  So the
+# launcher, when all its processes have ended, removes every file its processes owned
+# (they held the _el open) that still exists and that no live process maps or has open --
+# what ``fastdds shm clean`` does, restricted to the run's own files.
 
 def shm_files(pid: int) -> set:
     """/dev/shm/fastrtps_* lock files (``_el``) that process ``pid`` holds open: the
@@ -263,32 +267,37 @@ def _users(files: set) -> set:
     return used
 
 
-def owned_shm(locks: set, domain_id: int | None) -> set:
-    """The files behind the ``_el`` locks a process held: its segment, and its ports of
-    ``domain_id`` with their mutexes (module comment); ``None``: the ports of whichever
-    domain (>= 7400: not the shared ones)."""
-    lo, hi = (7400, 65536) if domain_id is None else (7400 + 250 * domain_id, 7650 + 250 * domain_id)
+def owned_shm(locks: set) -> set:
+    """The files behind the ``_el`` locks a process held: its segment, its ports and the
+    ports' mutexes (module comment)."""
     out = set()
     for lock in locks:
         base = lock[:-3]
         name = os.path.basename(base)[len('fastrtps_'):]
         if name.startswith('port'):
-            try:
-                port = int(name[4:])
-            except ValueError:
-                continue
-            if not lo <= port < hi:
-                continue
-            out.add(os.path.join(os.path.dirname(base), f'sem.fastrtps_port{port}_mutex'))
+            out.add(os.path.join(os.path.dirname(base), f'sem.fastrtps_{name}_mutex'))
         out |= {base, lock}
     return out
 
 
+def _shm_group(f: str) -> str:
+    """The segment or port a file belongs to: ``fastrtps_X`` for ``fastrtps_X``,
+    ``fastrtps_X_el`` and ``sem.fastrtps_X_mutex``."""
+    name = os.path.basename(f)
+    if name.startswith('sem.'):
+        name = name[len('sem.'):].removesuffix('_mutex')
+    return name.removesuffix('_el')
+
+
 def remove_stale_shm(files: set) -> list:
-    """Remove those of ``files`` that exist and that no live process uses."""
+    """Remove those of ``files`` that exist and belong to a segment or port none of whose
+    files (data, lock, mutex) a live process uses."""
     cand = {f for f in files if f.startswith(('/dev/shm/fastrtps_', '/dev/shm/sem.fastrtps_')) and os.path.exists(f)}
+    busy = {_shm_group(f) for f in _users(cand)}
     removed = []
-    for f in sorted(cand - _users(cand)):
+    for f in sorted(cand):
+        if _shm_group(f) in busy:
+            continue
         try:
             os.unlink(f)
             removed.append(f)
@@ -297,7 +306,7 @@ def remove_stale_shm(files: set) -> list:
     return removed
 
 
-def kill_and_clean(proc, domain_id: int | None = None, timeout: float = 10.0) -> list:
+def kill_and_clean(proc, timeout: float = 10.0) -> list:
     """SIGKILL ``proc`` (a Popen or a pid), wait for it, and remove the Fast DDS
     shared-memory files it owned that no live process uses (what the launcher does for a
     node it had to kill); returns the files removed."""
@@ -313,7 +322,7 @@ def kill_and_clean(proc, domain_id: int | None = None, timeout: float = 10.0) ->
         deadline = time.monotonic() + timeout
         while time.monotonic() < deadline and process_running(pid):
             time.sleep(0.02)
-    return remove_stale_shm(owned_shm(locks, domain_id))
+    return remove_stale_shm(owned_shm(locks))
 
 
 def process_running(pid: int) -> bool:
@@ -410,6 +419,20 @@ class Process:
 
 # --- the launcher --------------------------------------------------------------------------------
 
+def new_run_dir() -> Path:
+    """A new ``esdi-run-*`` directory for a run's parameter file and logs: under
+    ``$ROS_LOG_DIR`` when it is set (where ROS 2 puts logs, rcl's node logs included), else
+    in the temporary directory."""
+    parent = os.environ.get('ROS_LOG_DIR') or None
+    if parent:
+        try:
+            os.makedirs(parent, exist_ok=True)
+        except OSError as e:
+            raise EsdiError(f'ROS_LOG_DIR = {parent!r}: cannot create it ({e.strerror}); set it to a writable '
+                            'directory or pass --run-dir') from None
+    return Path(tempfile.mkdtemp(prefix='esdi-run-', dir=parent))
+
+
 def _signal_name(code: int) -> str:
     try:
         return signal.Signals(-code).name
@@ -495,7 +518,7 @@ class Graph:
         self.compose = 'separate' if compose is None else str(compose)
         self.domain_id = choose_domain_id(domain_id)
         self.discovery = discovery_range(discovery)
-        self.run_dir = Path(run_dir) if run_dir else Path(tempfile.mkdtemp(prefix='esdi-run-'))
+        self.run_dir = Path(run_dir) if run_dir else new_run_dir()
         self.stream = stream or sys.stderr
         self.progress = self.stream.isatty() if progress is None else progress
         self.grace, self.finish_timeout = grace, finish_timeout
@@ -749,15 +772,12 @@ class Graph:
 
     def _clean_shm(self) -> list:
         """Once every process has ended: remove the shared-memory files any of them owned that
-        are still there and unused.  A killed process leaves its own; and the port files of
-        the others, although they exit cleanly, when the killed one still had them open (Fast
-        DDS then counts a user that never leaves, and keeps the file)."""
-        if not any(p.returncode is not None and p.returncode < 0 and p.returncode not in (-signal.SIGINT, -signal.SIGTERM)
-                   for p in self.procs.values()):
-            return []
+        are still there and unused (module comment at :func:`shm_files`): a killed process
+        leaves its own, and the port files of the others when it still had them open; a
+        clean exit can leave a shared port file."""
         files = set()
         for n in self.procs:
-            files |= owned_shm(self.shm.get(n, set()), self.domain_id)
+            files |= owned_shm(self.shm.get(n, set()))
         return remove_stale_shm(files) if files else []
 
     # -- all in one ---------------------------------------------------------------------------------------

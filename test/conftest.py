@@ -5,17 +5,24 @@ DDS isolation: this session picks its own ROS_DOMAIN_ID (from its process id, in
 parallel sessions and other runs on the machine do not hear each other.  Child
 processes (nodes started by tests) inherit both variables.
 
+Logs: ``ROS_LOG_DIR`` is a directory of this session (rcl's node logs, and ``esdi run``'s
+run directories, which go there when it is set); it is removed at the end when the session
+passed, else kept and named in the summary.
+
 Nothing leaked: every process the session starts inherits ``ESDI_TEST_SESSION`` (unique
 to this session); a thread notes, every 0.2 s, the Fast DDS shared-memory locks
 (``/dev/shm/fastrtps_*_el``) that each such process holds.  At the end the session
 fails if a process of its own is still running; a segment, port file or port mutex one of
 its processes owned that is still in /dev/shm with no live process using it (a process
 that was SIGKILLed and not cleaned up: ``esdi_ros.launch.kill_and_clean``) is reported
-with its owner's command and removed, and fails the session with ``ESDI_LEAKS_FATAL=1``.
+with its owner's command, removed, and fails the session (``ESDI_LEAKS_FATAL=0``: reported
+only).
 Segments of other sessions and of processes still alive are not looked at.
 """
 import os
 import pathlib
+import shutil
+import tempfile
 import threading
 import time
 
@@ -27,6 +34,8 @@ CONFIG = ROOT / 'config'
 os.environ['ROS_DOMAIN_ID'] = str(1 + os.getpid() % 200)
 os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
 os.environ.setdefault('MPLBACKEND', 'Agg')
+LOG_DIR = tempfile.mkdtemp(prefix='esdi-test-logs-')
+os.environ['ROS_LOG_DIR'] = LOG_DIR
 
 
 @pytest.fixture
@@ -98,7 +107,7 @@ class SessionWatch(threading.Thread):
         for pid in self.alive():
             launch.kill_and_clean(pid)
         for lock, cmd in sorted(self.locks.items()):
-            leaked = sorted(f for f in launch.owned_shm({lock}, None) if os.path.exists(f))
+            leaked = sorted(f for f in launch.owned_shm({lock}) if os.path.exists(f))
             if leaked:
                 removed = launch.remove_stale_shm(set(leaked))
                 problems += [f'Fast DDS shared memory left behind (now removed): {f} (owner: {cmd[:160]})'
@@ -113,10 +122,9 @@ def pytest_sessionstart(session):
     _WATCH.start()
 
 
-#: a process left running always fails the session; shared memory left behind fails it only
-#: with ESDI_LEAKS_FATAL=1 (else it is reported, with the owner's command, and removed): a
-#: full run of 2026-12-16 still left one segment and three port files, source not yet found
-LEAKS_FATAL = os.environ.get('ESDI_LEAKS_FATAL', '') == '1'
+#: a process left running or shared memory left behind fails the session (ESDI_LEAKS_FATAL=0:
+#: shared memory is only reported)
+LEAKS_FATAL = os.environ.get('ESDI_LEAKS_FATAL', '1') != '0'
 
 
 @pytest.hookimpl(tryfirst=True)
@@ -125,9 +133,13 @@ def pytest_sessionfinish(session, exitstatus):
     fatal = [p for p in session.config._esdi_leaks if LEAKS_FATAL or p.startswith('process ')]
     if fatal and session.exitstatus == 0:
         session.exitstatus = pytest.ExitCode.TESTS_FAILED
+    if session.exitstatus == 0:
+        shutil.rmtree(LOG_DIR, ignore_errors=True)
 
 
 def pytest_terminal_summary(terminalreporter, exitstatus, config):
+    if os.path.isdir(LOG_DIR):
+        terminalreporter.write_line(f'node and run logs of this session kept in {LOG_DIR}')
     problems = getattr(config, '_esdi_leaks', [])
     if problems:
         terminalreporter.section('left behind by the test session', sep='=', red=True)

@@ -195,7 +195,6 @@ def _finish(p, pids, timeout=60):
 @pytest.mark.ros
 def test_killed_node_stops_the_run_and_is_named(config_dir, tmp_path):
     p, pids = _start_run(config_dir / 'fig4_disk_a1.yaml', tmp_path)
-    domain = json.loads((tmp_path / 'run.json').read_text())['domain_id']
     locks = launch.shm_files(pids['sensor'])
     every = set().union(*(launch.shm_files(pid) for pid in pids.values()))
     os.kill(pids['sensor'], signal.SIGKILL)
@@ -208,14 +207,14 @@ def test_killed_node_stops_the_run_and_is_named(config_dir, tmp_path):
     assert all(info['exit_codes'][n] == 0 for n in ('plant', 'highpass', 'controller'))   # stopped cleanly
     # the killed node's Fast DDS shared-memory files are gone: its segment (0.5 MB), the
     # lock files, its ports of the run's domain and their mutexes
-    owned = launch.owned_shm(locks, domain)
+    owned = launch.owned_shm(locks)
     segments = [f for f in owned if not os.path.basename(f).startswith(('fastrtps_port', 'sem.'))]
     assert len(segments) == 2 and any(f.endswith('_el') for f in segments), locks
     assert info['removed_shm'] and set(segments) <= set(info['removed_shm'])
     assert not [f for f in owned | set(info['removed_shm']) if os.path.exists(f)]
     # nor any port file of the nodes that stopped cleanly (the killed one still had them open)
-    assert not [f for f in launch.owned_shm(every, domain) if os.path.exists(f)]
-    assert 'removed' in err and 'Fast DDS shared-memory files of killed nodes' in err
+    assert not [f for f in launch.owned_shm(every) if os.path.exists(f)]
+    assert 'removed' in err and 'Fast DDS shared-memory files its nodes left' in err
 
 
 @pytest.mark.ros
@@ -309,7 +308,6 @@ def test_kill_and_clean_removes_what_a_killed_process_owned(config_dir, tmp_path
     its ports of the domain and their mutexes are gone; a plain SIGKILL leaves them."""
     sc = scenario.load(config_dir / 'fig4_disk_a1.yaml')
     params = sc.write_params_file(tmp_path / 'params.yaml')
-    domain = int(os.environ['ROS_DOMAIN_ID'])
 
     def start():
         p = subprocess.Popen([sys.executable, '-m', 'esdi_ros.nodes.highpass', '--ros-args', '--params-file',
@@ -317,7 +315,7 @@ def test_kill_and_clean_removes_what_a_killed_process_owned(config_dir, tmp_path
         deadline = time.monotonic() + 60
         while len(launch.shm_files(p.pid)) < 2 and time.monotonic() < deadline:
             time.sleep(0.1)
-        return p, launch.owned_shm(launch.shm_files(p.pid), domain)
+        return p, launch.owned_shm(launch.shm_files(p.pid))
     p, owned = start()
     assert any(os.path.basename(f).startswith('fastrtps_port') for f in owned), owned
     p.kill()
@@ -326,7 +324,7 @@ def test_kill_and_clean_removes_what_a_killed_process_owned(config_dir, tmp_path
     assert any(not os.path.basename(f).startswith(('fastrtps_port', 'sem.')) for f in left), left
     assert set(launch.remove_stale_shm(left)) == left          # (the test cleans up after itself)
     p, owned = start()
-    removed = launch.kill_and_clean(p, domain)
+    removed = launch.kill_and_clean(p)
     assert p.returncode == -signal.SIGKILL
     assert not [f for f in owned if os.path.exists(f)] and set(removed) <= owned
     assert [f for f in removed if f.endswith('_el') and 'port' not in f]

@@ -27,7 +27,8 @@ def add_arguments(p):
                    "node of the graph, the recorder included, in one process on one executor) or groups such as "
                    "'plant+sensor,highpass+controller' (nodes not named run alone)")
     p.add_argument('--run-dir', default=None, metavar='DIR',
-                   help='directory for the parameter file and the node logs (default: a new temporary one)')
+                   help='directory for the parameter file and the node logs (default: a new esdi-run-* directory under '
+                   '$ROS_LOG_DIR if set, else in the temporary directory)')
     p.add_argument('--no-progress', action='store_true', help='no progress bar')
     p.add_argument('--json', action='store_true', help="print the plant's summary as JSON")
     p.add_argument('--field-map', action='store_true',
@@ -92,7 +93,7 @@ def run(args, extra=()) -> int:
           f'({g.discovery}); logs in {g.run_dir}', file=sys.stderr)
     res = g.run()
     if res.removed_shm:
-        print(f'esdi run: removed {len(res.removed_shm)} Fast DDS shared-memory files of killed nodes',
+        print(f'esdi run: removed {len(res.removed_shm)} Fast DDS shared-memory files its nodes left',
               file=sys.stderr)
     if res.returncode == 130:
         print('esdi run: interrupted; all nodes stopped', file=sys.stderr)
