@@ -38,6 +38,7 @@ bench: $(STAMP)
 	$(BIN)/python bench/offline.py
 	$(BIN)/python bench/graph.py
 	$(BIN)/python bench/recorder.py
+	$(BIN)/python bench/fleet.py
 
 clean:
 	rm -rf build install log $(OUT) .pytest_cache

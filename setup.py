@@ -21,6 +21,7 @@ EXECUTABLES = {
     'siso_plant': 'esdi_ros.nodes.siso_plant',
     'es_controller': 'esdi_ros.nodes.es_controller',
     'field_map': 'esdi_ros.nodes.field_map',
+    'fleet_clock': 'esdi_ros.nodes.fleet_clock',
     'container': 'esdi_ros.nodes.container',
     'esdi': 'esdi_ros.cli',
 }

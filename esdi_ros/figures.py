@@ -1,9 +1,11 @@
 """The project's plots, in one module (matplotlib, Agg): reproductions of the paper's Figs. 2,
 3 and 4 from the offline simulator, the plot of a recorded run (:func:`plot_run`, what
 ``esdi plot`` and ``esdi run --bag`` draw; per graph :func:`plot_ss_run`, :func:`plot_es_run`),
-and what a sweep of runs shows (:func:`sweep_figure`, what ``esdi simulate --grid / --scales
---png`` draws: the basin map over psi_bar_M, or the outcome against the dither size with the
-windows of Assumption 4 that ``esdi landscape --min-radius`` finds).
+the plot of a fleet's bag (:func:`plot_fleet`: every robot's trajectory on one map, one
+colour per robot, legend by namespace), and what a sweep of runs shows (:func:`sweep_figure`,
+what ``esdi simulate --grid / --scales --png`` draws: the basin map over psi_bar_M, or the
+outcome against the dither size with the windows of Assumption 4 that ``esdi landscape
+--min-radius`` finds).
 
 * Fig. 2 (Section 3.3): psi_bar_a (eq. 15 in closed form: eq. 19 with the corrected
   constant term) and psi (eq. 18) for a = 0.4 and a = 0.7, with the trajectory of
@@ -455,6 +457,116 @@ def plot_es_run(run, out, grid: int = 120, dpi: int = 130, report: dict | None =
     if first is not None:
         axes[-1].set_xlabel(rf"simulated time t [s]; dashed: the one-period mean of $\hat\theta$ first within "
                             f"{report['tolerance']:g} of its final mean, t = {first:.6g} s")
+    return _save_run_plot(fig, out, dpi)
+
+
+# --- fleets (esdi plot on a fleet's bag): every robot on one map -----------------------------
+
+def _same_region(manifolds) -> bool:
+    """Whether the traced regions (mu/m) M of the robots are one and the same curve."""
+    m0, *rest = manifolds
+    return all(m.kind == m0.kind and np.array_equal(m.wavenumbers, m0.wavenumbers)
+               and np.shape(m.coefficients) == np.shape(m0.coefficients)
+               and np.allclose(m.coefficients, m0.coefficients, rtol=0.0, atol=1e-12) for m in rest)
+
+
+def robot_colours(n: int) -> list:
+    """n distinct colours (tab10, tab20 beyond 10 robots, a hue wheel beyond 20)."""
+    import matplotlib
+    if n <= 10:
+        return [matplotlib.colormaps['tab10'](i) for i in range(n)]
+    if n <= 20:
+        return [matplotlib.colormaps['tab20'](i) for i in range(n)]
+    return [matplotlib.colormaps['hsv'](i / n) for i in range(n)]
+
+
+def fleet_figure(runs: dict, grid: int = 120, reports: dict | None = None):
+    """The figure of a fleet's bag (``runs`` {namespace: Run} of
+    :func:`esdi_ros.core.recording.read_fleet`, source seeking): every robot's q(t) on ONE
+    map, one colour per robot, the legend by namespace (a line labelled exactly with the
+    robot's namespace, '/' for the root), with its start (o), final orbit centre (X) and,
+    if it is not the global one, the local maximum of its psi_bar_M that it ends near
+    (hollow circle).
+
+    The map, and the title says which: all robots trace the same region M (the fleet
+    shares the field): psi_bar_M (eq. 31) of that M.  Robots with different regions M
+    (Fig. 4's a = 1/2 beside a = 1) have no common psi_bar_M -- each climbs its own; the
+    map of the first robot's M would show the others on a landscape they do not see, so
+    the map is then psi itself, the field every robot shares, and each robot's own local
+    maximum of psi_bar_M is marked.  ``reports``: :func:`esdi_ros.core.checks.check_fleet`'s
+    (computed, expect any, if not given).  Returns (figure, axes, {namespace: line})."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    from .core import checks, landscape as land
+
+    for ns, run in runs.items():
+        if run.scenario is None:
+            raise ParameterError(f'{run.path}: the bag stores no scenario for robot {ns or "/"}; the map needs '
+                                 'its field')
+        if run.graph != 'source_seeking':
+            raise ParameterError(f'{run.path}: a fleet plot draws source-seeking robots on a map of the plane; '
+                                 f'robot {ns or "/"} runs the {run.graph} graph: plot one robot with --namespace')
+    if reports is None:
+        reports = checks.check_fleet(runs, expect='any')
+    drawn = {ns: r for ns, r in runs.items() if 'error' not in reports[ns]}
+    if not drawn:
+        raise ParameterError(f'{next(iter(runs.values())).path}: no robot has a run to draw ('
+                             + '; '.join(f'{ns or "/"}: {r["error"]}' for ns, r in reports.items()) + ')')
+    first = next(iter(drawn.values()))
+    sc0 = first.scenario
+    field = sc0.field()
+    traced = {ns: r.scenario.traced_manifold() for ns, r in drawn.items()}
+    same = _same_region(list(traced.values()))
+    qs = {ns: r['position'].values[:, :2] for ns, r in drawn.items()}
+    gmax = np.asarray(field.global_maximizer(), dtype=float)
+    locals_ = [reports[ns]['local_maximum_psi_bar'] for ns in drawn]
+    extent = max(m.extent for m in traced.values())
+    x0, x1, y0, y1 = _region(np.vstack(list(qs.values())), [gmax, *locals_], max(1.0, 1.5 * extent))
+    m0 = next(iter(traced.values()))
+    gv = land.psi_bar_grid(field, m0, land.Region(x0, x1, y0, y1), grid)
+    name = pathlib.Path(first.path).name
+    duration = max(reports[ns]['duration_s'] for ns in drawn)
+    head = f'{name}: fleet of {len(runs)} robots, {duration:g} s'
+    if same:
+        vals, bar = gv.psi_bar, r'$\bar\psi_M$'
+        title = (head + rf'; map: $\bar\psi_M$ (eq. 31), M the traced {m0.kind} of extent {m0.extent:.3g} m, '
+                 'the same for every robot')
+    else:
+        regions = ', '.join(f'{ns or "/"}: {m.kind} {m.extent:.3g} m' for ns, m in traced.items())
+        vals, bar = gv.psi, r'$\psi$'
+        title = (head + rf'; map: $\psi$ ({sc0.node(sc0.spec.field_node)["field.type"]}), not $\bar\psi_M$: the '
+                 f'robots trace different regions M ({regions})' + '\nand each climbs its own '
+                 + r'$\bar\psi_M$; hollow white circles: the local maximum of its own $\bar\psi_M$ a robot ends near')
+    skipped = [ns or '/' for ns in runs if ns not in drawn]
+    if skipped:
+        title += f'\nnot drawn (no run to draw): {", ".join(skipped)}'
+    fig = Figure(figsize=(10, 9), layout='constrained')
+    FigureCanvasAgg(fig)
+    ax = fig.add_subplot(1, 1, 1)
+    im = ax.pcolormesh(gv.x, gv.y, vals, cmap='viridis', shading='gouraud', rasterized=True)
+    ax.contour(gv.x, gv.y, vals, levels=14, colors='white', linewidths=0.4, alpha=0.5)
+    fig.colorbar(im, ax=ax, shrink=0.85, pad=0.01, label=bar)
+    lines = {}
+    for (ns, q), colour in zip(qs.items(), robot_colours(len(qs))):
+        r = reports[ns]
+        stride = max(1, len(q) // 20000)
+        lines[ns], = ax.plot(q[::stride, 0], q[::stride, 1], color=colour, lw=0.6, alpha=0.95, label=ns or '/')
+        ax.plot(*q[0], 'o', ms=7, mfc='white', mec=colour, mew=1.5, ls='')
+        ax.plot(*r['centre'], 'X', ms=10, mfc=colour, mec='black', ls='')
+        if not r['local_maximum_is_global']:
+            ax.plot(*r['local_maximum_psi_bar'], 'o', ms=16, mfc='none', mec='white', mew=1.8, ls='')
+    ax.plot(*gmax, marker='*', ms=17, mfc='white', mec='black', ls='', label=r'global max of $\psi$')
+    ax.set(title=title, xlabel='$q_1$ [m]', ylabel='$q_2$ [m]', xlim=(x0, x1), ylim=(y0, y1), aspect='equal')
+    ax.title.set_fontsize(9)
+    ax.legend(loc='lower left', fontsize=8, framealpha=0.85, title='robot (namespace); o start, X final centre',
+              title_fontsize=8, ncols=1 if len(qs) <= 8 else 2)
+    return fig, ax, lines
+
+
+def plot_fleet(runs: dict, out, grid: int = 120, dpi: int = 130, reports: dict | None = None) -> str:
+    """Draw :func:`fleet_figure` into ``out``; returns the path."""
+    fig, _, _ = fleet_figure(runs, grid, reports)
     return _save_run_plot(fig, out, dpi)
 
 

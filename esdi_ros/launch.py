@@ -57,6 +57,7 @@ nodes), its error and its log.
 """
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 import random
@@ -73,6 +74,7 @@ from pathlib import Path
 import yaml
 
 from .core.errors import EsdiError, ParameterError
+from .core.fleet import Fleet, as_fleet
 from .core.scenario import Scenario
 
 #: highest ROS_DOMAIN_ID that Fast DDS accepts with its default port parameters
@@ -125,10 +127,23 @@ class NodeSpec:
     wait: bool = True
     ends_itself: bool = False
     stop_last: bool = False
+    namespace: str = ''             # a robot's ('a05'); '' the root
+
+    @property
+    def key(self) -> str:
+        """The launcher's name of the node: 'a05/plant', or 'plant' at the root (also its
+        name on the status channel)."""
+        return f'{self.namespace}/{self.name}' if self.namespace else self.name
+
+    @property
+    def fqn(self) -> str:
+        return '/' + self.key
 
     def command(self, params_files) -> list:
         head = list(self.argv) if self.argv else [sys.executable, '-m', self.module or f'esdi_ros.nodes.{self.name}']
         cmd = head + ['--ros-args', '-r', f'__node:={self.name}']
+        if self.namespace:
+            cmd += ['-r', f'__ns:=/{self.namespace}']
         for f in params_files:
             cmd += ['--params-file', str(f)]
         return cmd + list(self.ros_args)
@@ -150,6 +165,7 @@ class RunResult:
     exit_codes: dict = dc_field(default_factory=dict)
     log_tail: str = ''
     removed_shm: list = dc_field(default_factory=list)
+    summaries: dict = dc_field(default_factory=dict)      # {robot namespace: its plant's summary}
 
     @property
     def ok(self) -> bool:
@@ -289,15 +305,18 @@ def _shm_group(f: str) -> str:
     return name.removesuffix('_el')
 
 
-def remove_stale_shm(files: set) -> list:
-    """Remove those of ``files`` that exist and belong to a segment or port none of whose
-    files (data, lock, mutex) a live process uses."""
+def stale_shm(files: set) -> list:
+    """Those of ``files`` that exist and belong to a segment or port none of whose files
+    (data, lock, mutex) a live process uses, sorted."""
     cand = {f for f in files if f.startswith(('/dev/shm/fastrtps_', '/dev/shm/sem.fastrtps_')) and os.path.exists(f)}
     busy = {_shm_group(f) for f in _users(cand)}
+    return sorted(f for f in cand if _shm_group(f) not in busy)
+
+
+def remove_stale_shm(files: set) -> list:
+    """Remove :func:`stale_shm` of ``files``; returns those removed."""
     removed = []
-    for f in sorted(cand):
-        if _shm_group(f) in busy:
-            continue
+    for f in stale_shm(files):
         try:
             os.unlink(f)
             removed.append(f)
@@ -341,6 +360,10 @@ CONTAINER = 'esdi_ros.nodes.container'
 #: the file (in the run directory) every node appends its status events to, one JSON object
 #: a line (:mod:`esdi_ros.nodes.status`); its path reaches the nodes in this variable
 STATUS_FILE, STATUS_ENV = 'status.jsonl', 'ESDI_STATUS_FILE'
+#: ``--only`` without the plant: the local nodes end themselves once their /clock reaches
+#: t_N, and fail when no /clock arrives within the plant's start_timeout
+#: (:mod:`esdi_ros.nodes.runtime`): '<t_N ns>:<timeout s>'
+END_ENV = 'ESDI_END_AT'
 COMPOSE_MODES = ('separate', 'single')
 
 
@@ -351,25 +374,46 @@ def composable(spec: NodeSpec) -> bool:
     return spec.argv is None and spec.module is None and not spec.ros_args and spec.name in graphs.composable_nodes()
 
 
-def parse_compose(compose, sc: Scenario, extra=()) -> list:
-    """The process groups of a run: a list of tuples of node names, one per process.
+def node_specs(fl: Fleet, extra=()) -> list:
+    """The NodeSpecs of a run in start order: every robot's nodes but the plants, the
+    extra nodes (at the root), the plants last."""
+    plant = fl.first.plant_node
+    return ([NodeSpec(n, namespace=ns) for ns in fl.robots for n in fl.first.nodes if n != plant] + list(extra)
+            + [NodeSpec(plant, namespace=ns) for ns in fl.robots])
+
+
+def parse_compose(compose, sc, extra=()) -> list:
+    """The process groups of a run: a list of tuples of node keys (:attr:`NodeSpec.key`),
+    one per process.
 
     ``compose``: None or ``'separate'`` (one process per node), ``'single'`` (every node
-    the package can compose -- the graph's and the extra ones such as the recorder -- in
-    one process; nodes with a command of their own run alone), or groups
-    ``'plant+sensor,highpass+controller'`` (nodes not named run alone).  Errors (one
-    line, before anything starts) for an unknown node, a node named twice, a node of
-    another graph, a node that cannot be composed."""
+    the package can compose -- every robot's and the extra ones such as the recorder -- in
+    one process; nodes with a command of their own run alone), ``'robot'`` (one process per
+    robot with its nodes; the extra nodes alone), or groups
+    ``'plant+sensor,highpass+controller'`` (per robot; nodes not named run alone).  Errors
+    (one line, before anything starts) for an unknown node, a node named twice, a node of
+    another graph, a node that cannot be composed.  ``sc``: a Scenario or a Fleet."""
     from .core import graphs
-    specs = {n: NodeSpec(n) for n in sc.nodes}
-    specs.update({x.name: x for x in extra})
-    order = [n for n in sc.nodes if n != sc.plant_node] + [x.name for x in extra] + [sc.plant_node]
+    fl = as_fleet(sc)
+    plant = fl.first.plant_node
+    all_specs = node_specs(fl, extra)
+    specs = {s.key: s for s in all_specs}
+    order = [s.key for s in all_specs]
     mode = 'separate' if compose is None else str(compose).strip()
     if mode == 'separate':
         return [(n,) for n in order]
     if mode == 'single':
         together = tuple(n for n in order if composable(specs[n]))
         return [together] + [(n,) for n in order if n not in together]
+    if mode == 'robot':
+        groups = [tuple(s.key for s in all_specs if s.namespace == ns and s.name in fl.first.nodes)
+                  for ns in fl.robots]
+        inside = {k for g in groups for k in g}
+        return groups + [(n,) for n in order if n not in inside]
+    graph_names = list(fl.first.nodes)
+    base = {n: NodeSpec(n) for n in graph_names}
+    base.update({x.name: x for x in extra})
+    base_order = [n for n in graph_names if n != plant] + [x.name for x in extra] + [plant]
     groups, seen = [], set()
     for part in mode.split(','):
         names = tuple(n.strip() for n in part.split('+'))
@@ -380,16 +424,24 @@ def parse_compose(compose, sc: Scenario, extra=()) -> list:
             if n in seen:
                 raise ParameterError(f'--compose {compose!r}: node {n!r} is named twice')
             seen.add(n)
-            if n not in specs:
-                other = [g.name for g in graphs.GRAPHS.values() if n in g.node_names and g.name != sc.graph]
-                why = (f'it belongs to the {other[0]} graph, the scenario runs {sc.graph}' if other else
+            if n not in base:
+                other = [g.name for g in graphs.GRAPHS.values() if n in g.node_names and g.name != fl.graph]
+                why = (f'it belongs to the {other[0]} graph, the scenario runs {fl.graph}' if other else
                        f'no such node in this run')
-                raise ParameterError(f'--compose {compose!r}: node {n!r}: {why} (nodes: {", ".join(order)})')
-            if not composable(specs[n]):
+                raise ParameterError(f'--compose {compose!r}: node {n!r}: {why} (nodes: {", ".join(base_order)})')
+            if not composable(base[n]):
                 raise ParameterError(f'--compose {compose!r}: node {n!r} has a command of its own and cannot '
                                      'share a process')
         groups.append(names)
-    return groups + [(n,) for n in order if n not in seen]
+    out = []
+    for names in groups:                # a group of graph nodes: one process per robot
+        if all(n in graph_names for n in names):
+            out += [tuple(NodeSpec(n, namespace=ns).key for n in names) for ns in fl.robots]
+        else:
+            out.append(tuple(k for n in names for k in ([NodeSpec(n, namespace=ns).key for ns in fl.robots]
+                                                         if n in graph_names else [n])))
+    inside = {k for g in out for k in g}
+    return out + [(n,) for n in order if n not in inside]
 
 
 @dataclass
@@ -401,7 +453,7 @@ class Process:
 
     @property
     def nodes(self) -> list:
-        return [s.name for s in self.specs]
+        return [s.key for s in self.specs]
 
     @property
     def composed(self) -> bool:
@@ -409,8 +461,8 @@ class Process:
 
     def command(self, files: dict) -> list:
         if not self.composed:
-            return self.specs[0].command(files[self.specs[0].name])
-        params = list(dict.fromkeys(f for s in self.specs for f in files[s.name]))
+            return self.specs[0].command(files[self.specs[0].key])
+        params = list(dict.fromkeys(f for s in self.specs for f in files[s.key]))
         cmd = [sys.executable, '-m', CONTAINER, '--nodes', *self.nodes, '--ros-args']
         for f in params:
             cmd += ['--params-file', str(f)]
@@ -431,6 +483,42 @@ def new_run_dir() -> Path:
             raise EsdiError(f'ROS_LOG_DIR = {parent!r}: cannot create it ({e.strerror}); set it to a writable '
                             'directory or pass --run-dir') from None
     return Path(tempfile.mkdtemp(prefix='esdi-run-', dir=parent))
+
+
+def parse_only(only, keys, extra_keys=()) -> set | None:
+    """``--only NODE[,NODE...]``: the set of node keys to start here (None: all);
+    a ParameterError (one line, before anything starts) for an unknown or repeated node."""
+    if only is None:
+        return None
+    names = [n.strip().strip('/') for n in (only.split(',') if isinstance(only, str) else only)]
+    seen = set()
+    for n in names:
+        if not n:
+            raise ParameterError(f'--only {only!r}: empty node name; expected NODE[,NODE...] such as plant,sensor')
+        if n in seen:
+            raise ParameterError(f'--only {only!r}: node {n!r} is named twice')
+        if n not in keys:
+            hint = ' (the recorder runs where --bag is given)' if n == 'recorder' else ''
+            raise ParameterError(f'--only {only!r}: no node {n!r} in this run{hint} (nodes: {", ".join(keys)})')
+        seen.add(n)
+    return seen | set(extra_keys)
+
+
+def check_peers(peers) -> tuple:
+    """``--peers ADDR...``: Fast DDS initial peers (``ROS_STATIC_PEERS``): IP addresses or
+    host names; a ParameterError naming a bad one."""
+    import ipaddress
+    import re
+    out = []
+    for p in peers or ():
+        p = str(p).strip()
+        try:
+            ipaddress.ip_address(p)
+        except ValueError:
+            if not re.fullmatch(r'[A-Za-z0-9]([A-Za-z0-9-]{0,62})(\.[A-Za-z0-9]([A-Za-z0-9-]{0,62}))*', p):
+                raise ParameterError(f'--peers {p!r}: expected an IP address or a host name') from None
+        out.append(p)
+    return tuple(out)
 
 
 def _signal_name(code: int) -> str:
@@ -472,6 +560,7 @@ class StatusReader:
         self._partial = b''
         self.progress: dict = {}
         self.summary = None
+        self.summaries: dict = {}                  # {node: its summary}
         self.errors: dict = {}
         self.finished: dict = {}
 
@@ -495,6 +584,7 @@ class StatusReader:
                 self.progress = ev
             elif kind == 'summary':
                 self.summary = ev.get('summary')
+                self.summaries[node] = self.summary
             elif kind == 'error':
                 self.errors.setdefault(node, ev.get('message', ''))
             elif kind == 'finished':
@@ -506,15 +596,37 @@ class Graph:
     with the stop sequence guaranteed; use it as a context manager to be safe too.
     ``compose``: which nodes share a process (:func:`parse_compose`)."""
 
-    def __init__(self, scenario: Scenario, extra=(), *, run_dir=None, domain_id=None, discovery=None,
-                 progress=None, grace: float = 5.0, finish_timeout: float = 10.0, stream=None, compose=None):
-        self.sc = scenario
+    def __init__(self, scenario, extra=(), *, run_dir=None, domain_id=None, discovery=None,
+                 progress=None, grace: float = 5.0, finish_timeout: float = 10.0, stream=None, compose=None,
+                 only=None, peers=()):
+        fl = as_fleet(scenario)
+        self.sc = fl.first
         self.extra = list(extra)
-        names = [n for n in scenario.nodes] + [x.name for x in self.extra]
+        names = [n for n in fl.first.nodes] + [x.name for x in self.extra]
         dup = {n for n in names if names.count(n) > 1}
         if dup:
             raise ParameterError(f'node name {sorted(dup)[0]!r} given twice')
-        groups = parse_compose(compose, scenario, self.extra)
+        plant = fl.first.plant_node
+        self.fleet_clock = None
+        if len(fl) > 1:                 # one simulated time for the robots (esdi_ros.nodes.fleet_clock)
+            p = fl.first.node(plant)
+            waits = [NodeSpec(n, namespace=ns).fqn for ns in fl.robots for n in fl.first.nodes] + \
+                [f'/{x.name}' for x in self.extra if x.wait]
+            self.fleet_clock = NodeSpec('fleet_clock', wait=False, ends_itself=True, params={
+                'use_sim_time': False, 'graph': fl.graph, 'robots': list(fl.robots), 'wait_for': waits,
+                'sample_rate': p['sample_rate'], 'duration': p['duration'],
+                'start_timeout': p['start_timeout'], 'step_timeout': p['step_timeout']})
+            self.extra.append(self.fleet_clock)
+            fl = Fleet(fl.graph, {ns: sc.with_values(plant, clock_source='fleet') for ns, sc in fl.robots.items()},
+                       fl.source, fl.fleet)
+        else:                           # one robot: the extra nodes in its namespace (two runs on one
+            ns = fl.namespaces[0]       # domain then have /r1/recorder and /r2/recorder)
+            sc = fl.first
+            self.extra = [dataclasses.replace(x, namespace=ns) for x in self.extra]
+            waits = tuple(n for n in sc.nodes if n != plant) + tuple(x.name for x in self.extra if x.wait)
+            if 'wait_for' in sc.node(plant):
+                fl = Fleet(fl.graph, {ns: sc.with_values(plant, wait_for=waits)}, fl.source, fl.fleet)
+        groups = parse_compose(compose, fl, self.extra)
         self.compose = 'separate' if compose is None else str(compose)
         self.domain_id = choose_domain_id(domain_id)
         self.discovery = discovery_range(discovery)
@@ -522,24 +634,37 @@ class Graph:
         self.stream = stream or sys.stderr
         self.progress = self.stream.isatty() if progress is None else progress
         self.grace, self.finish_timeout = grace, finish_timeout
-        plant = scenario.plant_node
-        self.plant = plant
-        waits = tuple(n for n in scenario.nodes if n != plant) + tuple(x.name for x in self.extra if x.wait)
-        if 'wait_for' in scenario.node(plant):
-            scenario = scenario.with_values(plant, wait_for=waits)
-        self.scenario = scenario
-        self.specs = [NodeSpec(n) for n in scenario.nodes if n != plant] + self.extra + [NodeSpec(plant)]
-        by_name = {s.name: s for s in self.specs}
-        self.processes = [Process('+'.join(g), [by_name[n] for n in g]) for g in groups]
+        self.fleet = fl
+        self.scenario = fl.first
+        self.specs = node_specs(fl, self.extra)
+        self.plants = [NodeSpec(plant, namespace=ns).key for ns in fl.robots]
+        self.plant = self.plants[0]
+        self.robot_of = {s.key: s.namespace for s in self.specs if s.name in fl.first.nodes}
+        by_key = {s.key: s for s in self.specs}
+        self.only = parse_only(only, [s.key for s in self.specs], [x.key for x in self.extra])
+        self.peers = check_peers(peers)
+        if self.only is not None and self.fleet_clock is not None and not any(p in self.only for p in self.plants):
+            self.only.discard(self.fleet_clock.key)        # the fleet clock runs with the plants
+        if self.only is not None:       # a part of the graph (the rest runs elsewhere, over DDS)
+            groups = [g for g in (tuple(n for n in grp if n in self.only) for grp in groups) if g]
+            self.specs = [s for s in self.specs if s.key in self.only]
+            self.plants = [p for p in self.plants if p in self.only]
+            self.plant = self.plants[0] if self.plants else None
+            if not self.plants:         # the local nodes end themselves at t_N (runtime.END_ENV)
+                self.extra = [dataclasses.replace(x, ends_itself=True) for x in self.extra]
+                self.specs = [dataclasses.replace(s, ends_itself=True) for s in self.specs]
+                by_key = {s.key: s for s in self.specs}
+        self.processes = [Process('+'.join(g), [by_key[n] for n in g]) for g in groups]
         self.process_of = {n: p.name for p in self.processes for n in p.nodes}
-        self.plant_process = self.process_of[plant]
+        self.plant_process = self.process_of[self.plant] if self.plant else None
+        self.plant_processes = {self.process_of[p] for p in self.plants}
         self.procs: dict = {}                               # process name -> Popen
         self.logs: dict = {}                                # node name -> its process's log
         self.shm: dict = {}
         self.status = StatusReader(self.run_dir / STATUS_FILE)
         self._stopping = False
-        self._self_ending = {x.name for x in self.extra if x.ends_itself}
-        self._stop_last = {x.name for x in self.extra if x.stop_last}
+        self._self_ending = {x.key for x in self.specs if x.ends_itself}
+        self._stop_last = {x.key for x in self.extra if x.stop_last}
         self.stop_log: dict = {}                            # {process: {signal name / 'exited': monotonic s}}
 
     @property
@@ -554,6 +679,11 @@ class Graph:
         return (p.get('k', 0), p.get('n', self.scenario.steps), p.get('t', 0.0), p.get('steps_per_s', 0.0),
                 p.get('real_time_factor', 0.0))
 
+    def name_of(self, key: str) -> str:
+        """A node for messages: "node 'sensor' of robot 'a05'", or "node 'sensor'"."""
+        ns = self.robot_of.get(key)
+        return f"node '{key.rsplit('/', 1)[-1]}' of robot '{ns}'" if ns else f"node '{key}'"
+
     # -- start --------------------------------------------------------------------------------------
     def env(self) -> dict:
         env = dict(os.environ)
@@ -564,24 +694,40 @@ class Graph:
         env[STATUS_ENV] = str(self.run_dir / STATUS_FILE)
         if not env.get('FASTRTPS_DEFAULT_PROFILES_FILE'):
             env['FASTRTPS_DEFAULT_PROFILES_FILE'] = str(self.run_dir / 'fastdds.xml')
+        if self.peers:
+            env['ROS_STATIC_PEERS'] = ';'.join(self.peers)
+        if self.only is not None and not self.plants:
+            sc = self.scenario
+            from .core.recording import step_stamp_ns
+            env[END_ENV] = f'{step_stamp_ns(sc.steps, sc.h)}:{sc.node(sc.plant_node)["start_timeout"]!r}'
         return env
 
     def write_files(self) -> dict:
-        """params.yaml and one params file per extra node with ``params``: {name: [files]}."""
+        """params.yaml (the whole validated scenario or fleet), one file per robot of a
+        fleet or namespace (``params.<robot>.yaml``: its nodes under their fully qualified
+        names) and one params file per extra node with ``params``: {node key: [files]}."""
         self.run_dir.mkdir(parents=True, exist_ok=True)
         main = self.run_dir / 'params.yaml'
-        self.scenario.write_params_file(main)
+        fl = self.fleet
+        if fl.namespaces == ('',):
+            self.scenario.write_params_file(main)
+            robot_files = {'': main}
+        else:
+            fl.write_file(main)
+            robot_files = {ns: fl.write_robot_params(ns, self.run_dir / f"params.{ns.replace('/', '.')}.yaml")
+                           for ns in fl.robots}
         (self.run_dir / 'fastdds.xml').write_text(FASTDDS_PROFILE)
         (self.run_dir / STATUS_FILE).write_bytes(b'')
         files = {}
         for spec in self.specs:
-            files[spec.name] = [main]
+            files[spec.key] = [robot_files[spec.namespace] if spec.key in self.robot_of else main]
             if spec.params:
-                p = self.run_dir / f'{spec.name}.params.yaml'
+                p = self.run_dir / f"{spec.key.replace('/', '.')}.params.yaml"
                 body = {'use_sim_time': True, **spec.params}
                 with open(p, 'w', encoding='utf-8') as fh:
-                    yaml.safe_dump({spec.name: {'ros__parameters': body}}, fh, sort_keys=False)
-                files[spec.name].append(p)
+                    yaml.safe_dump({spec.fqn if spec.namespace else spec.name: {'ros__parameters': body}}, fh,
+                                   sort_keys=False)
+                files[spec.key].append(p)
         return files
 
     def start(self):
@@ -589,7 +735,7 @@ class Graph:
         env = self.env()
         commands = {}
         for proc in self.processes:
-            log = self.run_dir / f'{proc.name}.log'
+            log = self.run_dir / f"{proc.name.replace('/', '.')}.log"
             for n in proc.nodes:
                 self.logs[n] = log
             cmd = proc.command(files)
@@ -614,40 +760,53 @@ class Graph:
         path.write_text(json.dumps(old, indent=1))
 
     # -- wait -----------------------------------------------------------------------------------------
-    def _plant_done(self):
-        """None while the plant runs; else its exit code (its ``finished`` event, or its
+    def _plants_done(self):
+        """(None, None) while a plant runs and none failed; else (its key, exit code): the
+        first plant that failed, or (the last plant, 0) once every plant is done."""
+        if not self.plants:             # --only without a plant: done when every local process ended
+            return ('', 0) if all(p.poll() is not None for p in self.procs.values()) else (None, None)
+        rcs = {p: self._plant_done(p) for p in self.plants}
+        failed = [(p, rc) for p, rc in rcs.items() if rc not in (None, 0)]
+        if failed:
+            return failed[0]
+        if all(rc == 0 for rc in rcs.values()):
+            return self.plants[-1], 0
+        return None, None
+
+    def _plant_done(self, plant=None):
+        """None while ``plant`` runs; else its exit code (its ``finished`` event, or its
         process's exit when it runs alone)."""
-        if self.plant in self.status.finished:
-            return self.status.finished[self.plant]
-        rc = self.procs[self.plant_process].poll()
-        return rc
+        plant = plant or self.plant
+        if plant in self.status.finished:
+            return self.status.finished[plant]
+        return self.procs[self.process_of[plant]].poll()
 
     def wait(self) -> RunResult:
         bar = None
         if self.progress:
             from tqdm import tqdm
-            bar = tqdm(total=self.scenario.steps, unit='step', desc=f'esdi run ({self.scenario.node(self.plant)["mode"]})',
+            bar = tqdm(total=self.scenario.steps, unit='step', desc=f'esdi run ({self.scenario.node(self.scenario.plant_node)["mode"]})',
                        file=self.stream, dynamic_ncols=True, mininterval=0.5)
         failed, message, code = None, '', 0
         last_shm = 0.0
         try:
             while True:
                 self.status.poll()
-                plant_rc = self._plant_done()
+                plant, plant_rc = self._plants_done()
                 if plant_rc is not None:
                     if plant_rc != 0:
                         # the plant's own failure, or its process died (then named with its nodes)
-                        node = self.plant if self.plant in self.status.finished else None
-                        failed, message, code = self._failure(self.plant_process, plant_rc, node=node)
+                        node = plant if plant in self.status.finished else None
+                        failed, message, code = self._failure(self.process_of[plant], plant_rc, node=node)
                     break
                 dead = [(n, p.returncode) for n, p in self.procs.items()
-                        if n != self.plant_process and p.poll() is not None
+                        if n not in self.plant_processes and p.poll() is not None
                         and not (p.returncode == 0 and set(n.split('+')) <= self._self_ending)]
                 if dead:
                     failed, message, code = self._failure(*dead[0])
                     break
                 now = time.monotonic()
-                if now - last_shm > 1.0:
+                if now - last_shm > 0.25:           # a node killed from outside: its files are known
                     last_shm = now
                     for n, p in self.procs.items():
                         self.shm[n] = self.shm.get(n, set()) | shm_files(p.pid)
@@ -673,12 +832,14 @@ class Graph:
                 if p.returncode not in (0, None) and not self._ended(n):
                     failed, message, code = self._failure(n, p.returncode, after_end=True)
                     break
-            if code == 0 and self.summary is None:
-                failed, message, code = self.plant, f"node '{self.plant}' ended without its summary", 1
+            missing = [p for p in self.plants if p not in self.status.summaries]
+            if code == 0 and missing:
+                failed, message, code = missing[0], f'{self.name_of(missing[0])} ended without its summary', 1
         removed = self._clean_shm()
         result = RunResult(code, self.run_dir, self.domain_id, failed, message, self.summary, dict(self.logs),
                            {n: p.pid for n, p in self.procs.items()}, {n: p.returncode for n, p in self.procs.items()},
-                           _tail(self.logs[failed]) if failed else '', removed)
+                           _tail(self.logs[failed]) if failed else '', removed,
+                           {self.robot_of[p]: self.status.summaries[p] for p in self.plants if p in self.status.summaries})
         t0 = min((t for d in self.stop_log.values() for t in d.values()), default=0.0)
         self._write_run_json(exit_codes=result.exit_codes, returncode=code, failed=failed, message=message,
                              summary=self.summary, removed_shm=removed,
@@ -703,7 +864,7 @@ class Graph:
             text = f"process '{process}' (nodes {', '.join(members)}) {how} {when}"
             name = members[0]
         else:
-            text = f"node '{name}'{where} {'failed' if err and len(members) > 1 else how} {when}"
+            text = f"{self.name_of(name)}{where} {'failed' if err and len(members) > 1 else how} {when}"
         return name, text + (f': {err}' if err else ''), 1
 
     def _ended(self, process: str) -> bool:
@@ -716,7 +877,7 @@ class Graph:
         alone, and those of ``ends_itself`` nodes -- ``finish_timeout`` s to exit before
         :meth:`stop` signals them."""
         waiting = [p.name for p in self.processes
-                   if set(p.nodes) <= self._self_ending | {self.plant} and p.name in self.procs]
+                   if set(p.nodes) <= self._self_ending | set(self.plants) and p.name in self.procs]
         deadline = time.monotonic() + self.finish_timeout
         while waiting and time.monotonic() < deadline:
             waiting = [n for n in waiting if self.procs[n].poll() is None]

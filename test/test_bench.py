@@ -140,3 +140,18 @@ def test_soak_complete_counts():
     assert not soak.complete({}, 10)
     assert soak.growth_rows({'p': [(0.0, 1000), (5.0, 2000), (10.0, 2100)]}, 5.0) == \
         [('p', 2000 / 1024, 2100 / 1024, 2100 / 1024, 0.05, 3)]
+
+
+@pytest.mark.ros
+def test_fleet_bench():
+    out = run_bench('fleet.py', '--robots', '1,2', '--steps', 100, '--repeat', 1)
+    for n in (1, 2):
+        for mode in ('separate', 'robot', 'single'):
+            m = re.search(rf'^\s+{n}\s+{mode}\s+(.*)$', out, re.M)
+            assert m, f'no row {n} {mode} in:\n{out}'
+            values = [float(x) for x in NUMBER.findall(m[1])]
+            assert len(values) == 3 and all(v > 0 and math.isfinite(v) for v in values), m[0]
+    if 'skipped: network namespaces' not in out:
+        assert row(out, 'one host (both halves here)', 1)[0] > 0
+        assert row(out, 'two hosts (netns + veth)', 1)[0] > 0
+        assert row(out, 'two hosts / one host', 1)[0] > 0

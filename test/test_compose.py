@@ -243,7 +243,7 @@ def test_container_refuses_unknown_nodes():
     assert len(lines) == 1 and "lidar" in lines[0] and 'container: error:' in lines[0], lines
     composable_nodes = graphs.composable_nodes
     assert set(composable_nodes()) == {n.name for g in graphs.GRAPHS.values() for n in g.nodes} | {
-        'recorder', 'field_map'}
+        'recorder', 'field_map', 'fleet_clock'}
     assert all(n in lines[0] for n in composable_nodes())
 
 

@@ -26,7 +26,8 @@ def write(tmp_path, doc, name='s.yaml'):
 
 @pytest.mark.parametrize('path', CONFIGS, ids=lambda p: pathlib.Path(p).name)
 def test_shipped_scenarios_load_and_every_key_is_declared(path):
-    sc = scenario.load(path)
+    from esdi_ros.core import fleet
+    sc = fleet.load(path).first                  # a fleet file: its first robot (they share the graph)
     raw = yaml.safe_load(pathlib.Path(path).read_text())
     # every key the file sets is a parameter some node of the graph declares (rclpy would
     # silently ignore the others, so the loader must have caught them; this re-checks it)
@@ -34,7 +35,7 @@ def test_shipped_scenarios_load_and_every_key_is_declared(path):
         if section in ('esdi',):
             continue
         flat = scenario.flatten(body['ros__parameters'])
-        nodes = sc.nodes if section == '/**' else [section.lstrip('/')]
+        nodes = sc.nodes if section == '/**' else [section.rsplit('/', 1)[-1]]     # /a05/plant, /**/plant
         declared = set().union(*({s.name for s in params.specs_for(n, sc.node(n))} for n in nodes))
         assert set(flat) - {'use_sim_time'} <= declared, (section, set(flat) - declared)
 

@@ -20,3 +20,21 @@ def load_scenario(args):
     if getattr(args, 'duration', None) is not None:
         sc = sc.with_overrides(sets + [f'{sc.plant_node}.duration={args.duration!r}'])
     return sc
+
+
+def add_namespace_argument(p: argparse.ArgumentParser):
+    p.add_argument('--namespace', default=None, metavar='NS',
+                   help="run a single-robot scenario's graph under the ROS namespace NS (/NS/position, ...; "
+                   '/clock stays global); a fleet file (esdi.robots) names its own namespaces')
+
+
+def load_fleet(args):
+    """The scenario or fleet of ``args`` (:func:`esdi_ros.core.fleet.load`) with --set,
+    --duration and --namespace applied."""
+    from ..core import fleet
+    sets = list(args.sets)
+    fl = fleet.load(args.scenario, sets, getattr(args, 'namespace', None))
+    extra = [f'/**/{fl.first.plant_node}.{k}={v!r}' for k, v in (('duration', getattr(args, 'duration', None)),
+                                                                 ('mode', getattr(args, 'mode', None)))
+             if v is not None]
+    return fleet.load(args.scenario, sets + extra, getattr(args, 'namespace', None)) if extra else fl

@@ -175,9 +175,18 @@ def report_recording(path, grid: int = 120, text: bool = True) -> tuple:
     from ..core import checks, recording
     from .. import figures
     from . import check
-    run = recording.read_run(path)
-    report = checks.check_run(run, expect='any')
     png = pathlib.Path(str(pathlib.Path(path)).rstrip('/') + '.png')
+    runs = recording.read_fleet(path)
+    if recording.is_fleet(runs):                # a fleet's bag: a check per robot, one map
+        reports = checks.check_fleet(runs, expect='any')
+        plot = figures.plot_fleet(runs, png, grid=grid, reports=reports)
+        if text:
+            print(checks.fleet_summary(reports))
+            print(f'  plot             {plot}')
+        whole = all(r['checks']['messages'] for r in reports.values())
+        return (0 if whole else 1), {'robots': reports, 'plot': plot}
+    run = next(iter(runs.values()))
+    report = checks.check_run(run, expect='any')
     report['plot'] = figures.plot_run(run, png, grid=grid, report=report)
     if text:
         print(check.summary(report))

@@ -13,6 +13,11 @@ trajectory drawn on psi_bar_a, theta_hat(0), its mean over the last dither perio
 maxima of psi_bar_a.  Top right: with a shrinking amplitude, as Fig. 3, psi_bar_a over
 (theta, a) with the trajectory (theta_hat(t), a(t)); with a constant one, theta_hat(t)
 (Fig. 2, below).  Below: y and eta, y - eta, theta and theta_hat, and a over time.
+A fleet's bag (several robots, one namespace each): every robot's trajectory on one map
+(:func:`esdi_ros.figures.plot_fleet`: psi_bar_M if every robot traces the same region M,
+else psi, as the title says; one colour per robot, the legend by namespace);
+``--namespace NS`` plots robot NS alone, as above.
+
 The panels are :mod:`esdi_ros.figures`' (``psi_bar_panel``, ``theta_hat_panel``,
 ``amplitude_map_panel``), and so are the plots themselves (:func:`esdi_ros.figures.plot_run`):
 plotting lives in one module.
@@ -30,17 +35,26 @@ HELP = ("plot a recorded run (bag): trajectory over heat maps of psi_bar_M and p
 
 def add_arguments(p):
     p.add_argument('bag', help='bag directory (or .mcap file)')
-    p.add_argument('--out', required=True, metavar='FILE.png', help='image file to write (.png, .pdf, .svg)')
+    p.add_argument('--out', '--png', dest='out', required=True, metavar='FILE.png',
+                   help='image file to write (.png, .pdf, .svg)')
     p.add_argument('--grid', type=int, default=120, metavar='N', help='heat-map resolution N x N (default 120)')
     p.add_argument('--dpi', type=int, default=130, help='resolution of raster images (default 130)')
-    p.add_argument('--namespace', default=None, help="the graph's namespace in the bag (default: the only one)")
+    p.add_argument('--namespace', default=None, help="the graph's namespace in the bag (default: the only one; a "
+                   "fleet's bag: every robot on one map)")
 
 
 def run(args) -> int:
     from ..core import recording
     if args.grid < 8:
         raise ParameterError(f'--grid {args.grid}: expected at least 8 points per axis')
-    r = recording.read_run(args.bag, args.namespace)
+    if args.namespace is None:
+        runs = recording.read_fleet(args.bag)
+        if recording.is_fleet(runs):
+            print(f'wrote {figures.plot_fleet(runs, args.out, grid=args.grid, dpi=args.dpi)}')
+            return 0
+        (r,) = runs.values()
+    else:
+        r = recording.read_run(args.bag, args.namespace)
     path = figures.plot_run(r, args.out, grid=args.grid, dpi=args.dpi)
     print(f'wrote {path}')
     return 0

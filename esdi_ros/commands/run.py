@@ -4,7 +4,7 @@ from __future__ import annotations
 import json
 import sys
 
-from . import add_scenario_arguments, load_scenario
+from . import add_namespace_argument, add_scenario_arguments, load_fleet
 
 NAME = 'run'
 HELP = ('run a scenario through the ROS 2 node graph, each node its own process or composed into fewer '
@@ -14,6 +14,7 @@ HELP = ('run a scenario through the ROS 2 node graph, each node its own process 
 
 def add_arguments(p):
     add_scenario_arguments(p)
+    add_namespace_argument(p)
     p.add_argument('--mode', choices=('lockstep', 'realtime'), default=None,
                    help="lockstep (the plant waits for each force) or realtime (fixed-rate timer); "
                    "default: the scenario's plant.mode")
@@ -37,16 +38,22 @@ def add_arguments(p):
                    'dither curve (dither marker)')
     p.add_argument('--bag', metavar='PATH', help='record the run with the recorder node into this rosbag2 bag '
                    '(refused if it exists); at the end print esdi check\'s summary and write the plot PATH.png')
+    p.add_argument('--only', default=None, metavar='NODE[,NODE...]',
+                   help='start only these nodes of the graph (a05/plant for a robot of a fleet); the others run '
+                   'elsewhere, e.g. on another host with the same --domain-id and --discovery-range SUBNET: '
+                   'together they form one lockstep graph over DDS; the recorder runs where --bag is given (on '
+                   "the plant's host)")
+    p.add_argument('--peers', nargs='+', default=(), metavar='ADDR',
+                   help='hosts to discover directly (ROS_STATIC_PEERS, Fast DDS initial peers), for networks '
+                   'without multicast; works with --discovery-range LOCALHOST or SUBNET')
     from .bag import add_split_arguments
     add_split_arguments(p, 'the --bag')
 
 
 def scenario_of(args):
-    """The scenario of ``args`` with --set, --duration and --mode applied."""
-    sc = load_scenario(args)
-    if args.mode:
-        sc = sc.with_values(sc.plant_node, mode=args.mode)
-    return sc
+    """The scenario or fleet of ``args`` with --set, --duration, --mode and --namespace
+    applied (:func:`esdi_ros.commands.load_fleet`): a Fleet."""
+    return load_fleet(args)
 
 
 def check_bag_parent(path):
@@ -69,11 +76,14 @@ def check_bag_parent(path):
 
 def run(args, extra=()) -> int:
     from .. import launch
-    sc = scenario_of(args)
+    from ..core.errors import ParameterError
+    fl = scenario_of(args)
+    sc = fl.first
     if getattr(args, 'field_map', False):
+        if fl.namespaces != ('',):
+            raise ParameterError('--field-map: only for a single robot in the root namespace')
         extra = [*extra, launch.NodeSpec('field_map', wait=True, ends_itself=False)]
     if not args.bag and (args.max_bag_size or args.max_bag_duration):
-        from ..core.errors import ParameterError
         raise ParameterError(f"--max-bag-{'size' if args.max_bag_size else 'duration'} splits a recording: give --bag")
     if args.bag:
         from .bag import recorder_node
@@ -86,10 +96,17 @@ def run(args, extra=()) -> int:
             rec.params = {**(rec.params or {}), 'topics': [*(rec.params or {}).get('topics', default),
                                                            *field_map.TOPICS, *visual.topics_of(sc)]}
         extra = [*extra, rec]
-    g = launch.Graph(sc, extra, run_dir=args.run_dir, domain_id=args.domain_id, discovery=args.discovery_range,
-                     progress=False if args.no_progress else None, compose=args.compose)
+    g = launch.Graph(fl, extra, run_dir=args.run_dir, domain_id=args.domain_id, discovery=args.discovery_range,
+                     progress=False if args.no_progress else None, compose=args.compose, only=args.only,
+                     peers=args.peers)
+    if g.only is not None and not g.plants and args.bag:
+        raise ParameterError(f"--bag with --only {args.only}: record on the plant's host (the plant waits for "
+                             'the recorder there before step 0)')
+    elsewhere = [s.key for s in launch.node_specs(g.fleet, []) if g.only is not None and s.key not in g.only]
     procs = ', '.join(f'[{p.name}]' if p.composed else p.name for p in g.processes)
-    print(f'esdi run: {sc.source}: {len(g.processes)} processes ({procs}) on ROS_DOMAIN_ID={g.domain_id} '
+    robots = '' if fl.namespaces == ('',) else \
+        f"{len(fl)} robot{'s' if len(fl) > 1 else ''} ({', '.join(fl.namespaces)}), "
+    print(f'esdi run: {sc.source}: {robots}{len(g.processes)} processes ({procs}) on ROS_DOMAIN_ID={g.domain_id} '
           f'({g.discovery}); logs in {g.run_dir}', file=sys.stderr)
     res = g.run()
     if res.removed_shm:
@@ -99,13 +116,27 @@ def run(args, extra=()) -> int:
         print('esdi run: interrupted; all nodes stopped', file=sys.stderr)
         return 130
     if not res.ok:
-        print(f'esdi run: error: {res.message}', file=sys.stderr)
+        hint = ''
+        if elsewhere and ('not in the graph' in res.message or 'no /clock from the plant' in res.message):
+            hint = (f"; the nodes not started here ({', '.join(elsewhere)}) must run with --domain-id {g.domain_id} "
+                    f'and a discovery range that reaches this host (here {g.discovery}; SUBNET across hosts), or '
+                    'name the hosts with --peers')
+        print(f'esdi run: error: {res.message}{hint}', file=sys.stderr)
         if res.log_tail:
             print(f'--- last lines of {res.logs[res.failed]}:\n{res.log_tail}', file=sys.stderr)
         return 1
     s = res.summary
+    if s is None:                       # --only without the plant: its host reports the run
+        print(f"{sc.source}: {', '.join(p.name for p in g.processes)} ran to t = {sc.duration:g} s with the plant "
+              f"elsewhere ({', '.join(elsewhere)} not started here)")
+        return 0
+    named = fl.namespaces != ('',)
     if args.json:
-        out, code = {'scenario': sc.source, 'run_dir': str(res.run_dir), 'domain_id': res.domain_id, **s}, 0
+        out, code = {'scenario': sc.source, 'run_dir': str(res.run_dir), 'domain_id': res.domain_id}, 0
+        if named:
+            out['robots'] = res.summaries
+        else:
+            out.update(s)
         if args.bag:
             from .bag import report_recording
             code, out['bag_check'] = report_recording(args.bag, text=False)
@@ -113,8 +144,14 @@ def run(args, extra=()) -> int:
         return code
     how = 'separate processes' if g.compose == 'separate' else f'composed: {procs}'
     print(f"{sc.source}: {s['mode']} run of the node graph ({how}), {s['steps']} steps, {s['t_end']:g} s simulated "
-          f"in {s['wall_s']:.2f} s ({s['steps_per_s']:.0f} steps/s, {s['real_time_factor']:.3g}x real time)")
-    print(f"  final state      {s['final_text']}")
+          f"in {s['wall_s']:.2f} s ({s['steps_per_s']:.0f} steps/s, {s['real_time_factor']:.3g}x real time)"
+          + (f', {len(fl)} robots ({len(fl) * s["steps"] / s["wall_s"]:.0f} robot-steps/s)' if len(fl) > 1 else ''))
+    if named:
+        width = max(len(ns) for ns in fl.namespaces)
+        for ns in fl.namespaces:
+            print(f"  /{ns:<{width}}  final state  {res.summaries[ns]['final_text']}")
+    else:
+        print(f"  final state      {s['final_text']}")
     if s['mode'] == 'realtime':
         print(f"  realtime         {s['achieved_rate_hz']:.1f} of {s['target_rate_hz']:g} Hz, "
               f"{s['late_steps']} late steps, {s['missed_slots']} missed slots ({100 * s['late_fraction']:.2f} %), "

@@ -1,4 +1,11 @@
-"""``esdi simulate``: run a scenario offline, without ROS."""
+"""``esdi simulate``: run a scenario offline, without ROS.
+
+A fleet file (:mod:`esdi_ros.core.fleet`: ``esdi.robots`` lists the robots' namespaces)
+runs every robot's loop, one run each (:func:`esdi_ros.core.simulate.run_fleet`), and
+prints a report per robot (``--json``: {namespace: report}); ``--bag`` writes the fleet's
+ONE bag, every robot's topics under its namespace and one /clock
+(:func:`esdi_ros.core.recording.write_fleet`).  ``--namespace NS`` runs a single-robot
+scenario as robot NS: its bag's topics under /NS."""
 from __future__ import annotations
 
 import json
@@ -6,7 +13,7 @@ import sys
 
 import numpy as np
 
-from . import add_scenario_arguments, load_scenario
+from . import add_namespace_argument, add_scenario_arguments, load_fleet, load_scenario
 from ..core.errors import ParameterError
 
 NAME = 'simulate'
@@ -25,7 +32,9 @@ def add_arguments(p):
     p.add_argument('--rtol', type=float, default=1e-8, help='solve_ivp rtol (default 1e-8)')
     p.add_argument('--json', action='store_true', help='print the report as JSON')
     p.add_argument('--bag', metavar='PATH', help='digital model: also write the run as a rosbag2 bag (MCAP), '
-                   'the same topics, types and time stamps as a lockstep run of the node graph records')
+                   'the same topics, types and time stamps as a lockstep run of the node graph records (a fleet '
+                   'file: one bag, every robot\'s topics under its namespace, one /clock)')
+    add_namespace_argument(p)
     batch = p.add_argument_group('batch mode (source seeking; many trajectories, compiled, in threads)')
     batch.add_argument('--grid', nargs=5, type=float, metavar=('X0', 'X1', 'Y0', 'Y1', 'N'),
                        help='basin map: N x N initial positions on [X0, X1] x [Y0, Y1]')
@@ -49,14 +58,15 @@ def add_arguments(p):
 
 
 def run(args) -> int:
+    fl = _fleet(args)
+    if fl is not None:
+        return _fleet_run(fl, args)
     sc = load_scenario(args)
     if args.grid or args.scales:
         if args.bag:
             raise ParameterError('--bag records one run; it cannot be combined with --grid / --scales')
         return _batch(sc, args)
-    for flag in ('workers', 'scheduler', 'chunk', 'threads', 'png', 'save'):
-        if getattr(args, flag) is not None:
-            raise ParameterError(f'--{flag} belongs to a sweep: give --grid or --scales')
+    _one_run_only(args)
     from ..core import simulate as sim
     if args.continuous:
         tr = sim.run_continuous(sc, method=args.method, rtol=args.rtol, atol=args.rtol * 1e-2)
@@ -69,33 +79,111 @@ def run(args) -> int:
             raise ParameterError('--bag records the digital model; drop --continuous / --averaged')
         from ..core import recording
         recording.write_trajectory(args.bag, tr)
-    report = {'scenario': sc.source, 'model': tr.kind, 'duration_s': float(tr.t[-1] + sc.h),
-              'steps': len(tr.t), 'compute_s': tr.compute_s}
-    if args.bag:
-        report['bag'] = args.bag
-    report.update(sim.report(tr))
+    report = _report(tr, args.bag)
     if args.json:
         print(json.dumps(report, indent=2))
     else:
-        _print_report(report)
+        print('\n'.join(_report_lines(report)))
     return 0
 
 
-def _print_report(r):
-    print(f"{r['scenario']}: {r['model']} model, {r['steps']} steps, {r['duration_s']:g} s "
-          f"(computed in {r['compute_s']:.3g} s)")
+def _one_run_only(args):
+    """The flags of a sweep are refused without --grid / --scales; an existing --bag is
+    refused before anything runs."""
+    for flag in ('workers', 'scheduler', 'chunk', 'threads', 'png', 'save'):
+        if getattr(args, flag) is not None:
+            raise ParameterError(f'--{flag} belongs to a sweep: give --grid or --scales')
+    if args.bag:
+        import os
+
+        from ..core import bag
+        if os.path.lexists(args.bag):
+            raise bag.BagExistsError(f'--bag {args.bag}: already exists; refusing to overwrite a bag '
+                                     '(choose another path or remove it)')
+        if args.continuous or args.averaged:
+            raise ParameterError('--bag records the digital model; drop --continuous / --averaged')
+
+
+def _report(tr, bag_path=None, namespace=None) -> dict:
+    """``esdi simulate``'s report of one run (one robot's of a fleet: with its namespace)."""
+    from ..core import simulate as sim
+    sc = tr.scenario
+    report = {'scenario': sc.source, 'model': tr.kind, 'duration_s': float(tr.t[-1] + sc.h),
+              'steps': len(tr.t), 'compute_s': tr.compute_s}
+    if namespace is not None:
+        report['namespace'] = namespace
+    if bag_path:
+        report['bag'] = bag_path
+    report.update(sim.report(tr))
+    return report
+
+
+def _report_lines(r) -> list:
+    lines = [f"{r['scenario']}: {r['model']} model, {r['steps']} steps, {r['duration_s']:g} s "
+             f"(computed in {r['compute_s']:.3g} s)"]
+    if 'namespace' in r:
+        lines.append(f"  namespace        /{r['namespace']}")
     if 'centre' in r:
         c = r['centre']
-        print(f"  orbit centre     ({c[0]:.6g}, {c[1]:.6g}) m  (mean over the last {r['periods']} "
-              f"dither periods, t = {r['window_s'][0]:.4g} .. {r['window_s'][1]:.4g} s)")
-        print(f"  orbit radius     {r['radius']:.6g} m")
-        print(f"  distance to the global maximum of psi  {r['distance_to_source']:.6g} m")
+        lines.append(f"  orbit centre     ({c[0]:.6g}, {c[1]:.6g}) m  (mean over the last {r['periods']} "
+                     f"dither periods, t = {r['window_s'][0]:.4g} .. {r['window_s'][1]:.4g} s)")
+        lines.append(f"  orbit radius     {r['radius']:.6g} m")
+        lines.append(f"  distance to the global maximum of psi  {r['distance_to_source']:.6g} m")
     else:
-        print(f"  final theta_hat  {r['final_theta_hat']:.6g}")
+        lines.append(f"  final theta_hat  {r['final_theta_hat']:.6g}")
         if 'theta_hat_mean_last_period' in r:
-            print(f"  mean of theta_hat over the last dither period  {r['theta_hat_mean_last_period']:.6g}")
+            lines.append(f"  mean of theta_hat over the last dither period  {r['theta_hat_mean_last_period']:.6g}")
     if 'bag' in r:
-        print(f"  bag              {r['bag']}")
+        lines.append(f"  bag              {r['bag']}")
+    return lines
+
+
+# --- fleets --------------------------------------------------------------------------------
+
+def _fleet(args):
+    """The :class:`~esdi_ros.core.fleet.Fleet` of a fleet file or of ``--namespace NS``
+    (``--set`` and ``--duration`` applied to every robot: :func:`load_fleet`); None for a
+    plain single scenario (the path above, unchanged)."""
+    fl = load_fleet(args)
+    if not fl.fleet and args.namespace is None:
+        return None
+    if args.grid or args.scales:
+        what = (f'{args.scenario} is a fleet of {len(fl)} robots ({", ".join(fl.robots)})' if fl.fleet
+                else '--namespace names where one run\'s topics go, and a sweep writes no bag')
+        raise ParameterError(f'--grid / --scales sweep one scenario: {what}')
+    return fl
+
+
+def _fleet_run(fl, args) -> int:
+    """Every robot of the fleet offline (module docstring): a report per robot, the
+    fleet's bag."""
+    from ..core import recording, simulate as sim
+    _one_run_only(args)
+    if args.continuous:
+        trajs = sim.run_fleet(fl, 'continuous', method=args.method, rtol=args.rtol, atol=args.rtol * 1e-2)
+    else:
+        trajs = sim.run_fleet(fl, 'averaged' if args.averaged else 'digital')
+    if args.bag:
+        recording.write_fleet(args.bag, {'/' + ns: tr for ns, tr in trajs.items()}, fl)
+    reports = {ns: _report(tr, args.bag, ns) for ns, tr in trajs.items()}
+    if not fl.fleet:                     # one robot under --namespace: its report as a single run's
+        (report,) = reports.values()
+        print(json.dumps(report, indent=2) if args.json else '\n'.join(_report_lines(report)))
+        return 0
+    if args.json:
+        print(json.dumps(reports, indent=2))
+        return 0
+    first = next(iter(trajs.values()))
+    print(f"{fl.source}: fleet of {len(fl)} robots ({', '.join(fl.robots)}), {first.kind} model, "
+          f"{len(first.t)} steps each, {first.t[-1] + fl.h:g} s (computed in "
+          f"{sum(tr.compute_s for tr in trajs.values()):.3g} s)")
+    for ns, r in reports.items():
+        lines = _report_lines({k: v for k, v in r.items() if k not in ('namespace', 'bag')})
+        for line in lines[1:]:
+            print(f'{ns}: {line.strip()}')
+    if args.bag:
+        print(f'bag: {args.bag} (one bag: every robot\'s topics under /<robot>/, one /clock)')
+    return 0
 
 
 def _batch(sc, args) -> int:

@@ -17,6 +17,13 @@ source-seeking graph (Section 4):
 * optionally, how far the recorded positions are from an offline re-simulation of a
   scenario (:func:`esdi_ros.core.simulate.run_digital`): the largest |q_rec - q_sim|.
 
+A fleet's bag (:func:`esdi_ros.core.recording.read_fleet`: {namespace: Run}) gets a
+verdict per robot (:func:`check_fleet`: {namespace: report}, each robot checked as a run
+of its own against its own scenario, with its own expected outcome; a robot whose run
+cannot be checked -- no messages, too short -- fails with ``error``); the fleet passes
+when every robot does.  :func:`fleet_summary` prints them, each line prefixed by the
+robot's namespace.
+
 For the classical extremum-seeking graph (Section 3, :func:`check_es_run`):
 
 * where theta_hat ended: its mean over the last :data:`ES_PERIODS` whole dither
@@ -96,8 +103,14 @@ class TopicCheck:
 def topic_check(series, h: float) -> TopicCheck:
     """Gaps, duplicates and off-grid times of one :class:`~esdi_ros.core.recording.Series`:
     sample k must have log time t_k = k h (ns, :func:`step_stamp_ns`) and every k from 0
-    to the last one must occur exactly once."""
+    to the last one must occur exactly once.  ``/clock`` is the exception: it is global (one
+    per ROS domain), so two graphs on one domain both publish it, and a time that comes
+    twice is one time: its distinct times are checked (``count`` is their number)."""
     log = np.asarray(series.log_time, dtype=np.int64)
+    stamp = None if series.stamp is None else np.asarray(series.stamp, dtype=np.int64)
+    if series.topic == '/clock':
+        first = np.unique(log, return_index=True)[1]
+        log, stamp = log[first], (None if stamp is None else stamp[first])
     n = len(log)
     if n == 0:
         return TopicCheck(series.topic, 0, None, None)
@@ -116,8 +129,8 @@ def topic_check(series, h: float) -> TopicCheck:
         ends = np.r_[missing_idx[breaks], missing_idx[-1]]
         gaps = [(float(a * h), float(b * h)) for a, b in zip(starts[:10], ends[:10])]
     mism = 0
-    if series.stamp is not None:
-        mism = int(np.count_nonzero(np.asarray(series.stamp, dtype=np.int64) != log))
+    if stamp is not None:
+        mism = int(np.count_nonzero(stamp != log))
     return TopicCheck(series.topic, n, float(log[0] / 1e9), float(log[-1] / 1e9), int(missing_idx.size), gaps,
                       dup, off, mism)
 
@@ -264,6 +277,56 @@ def check_ss_run(run: Run, resim=None, tolerance: float | None = None, match_tol
     }
     return _conclude(report, messages_ok, _outcome(expect, converged, d_local, tolerance),
                      None if resim is None else resimulate_ss(run, resim, match_tolerance))
+
+
+def check_fleet(runs: dict, resim: dict | None = None, tolerance: float | None = None,
+                match_tolerance: float = MATCH_TOLERANCE, expect='converged') -> dict:
+    """The verdict of every robot of a fleet's bag (module docstring): {namespace:
+    report of :func:`check_run`, with ``namespace``}.  ``runs`` {namespace: Run};
+    ``resim`` {namespace: Scenario to re-simulate} (None: no re-simulation); ``expect``
+    one outcome for every robot or {namespace: outcome} (robots not named: converged).
+    Arguments that are wrong for the whole fleet (an unknown outcome, a bad tolerance,
+    a robot without a scenario, a namespace not in the bag) are a CheckError."""
+    if not runs:
+        raise CheckError('no robots to check')
+    per = dict(expect) if isinstance(expect, dict) else {ns: expect for ns in runs}
+    unknown = sorted(set(per) - set(runs))
+    if unknown:
+        raise CheckError(f'--expect {unknown[0]}=...: no robot {unknown[0]!r} in the bag (robots: '
+                         f'{", ".join(runs)})')
+    resim = resim or {}
+    for ns, run in runs.items():
+        _validated(run, tolerance, match_tolerance, per.get(ns, 'converged'))
+    out = {}
+    for ns, run in runs.items():
+        try:
+            report = check_run(run, resim.get(ns), tolerance, match_tolerance, per.get(ns, 'converged'))
+        except EsdiError as err:
+            report = {'bag': run.path, 'error': str(err), 'checks': {}, 'passed': False}
+        out[ns] = {'namespace': ns, **report}
+    return out
+
+
+def fleet_passed(reports: dict) -> bool:
+    """Whether every robot of :func:`check_fleet`'s reports passed."""
+    return all(r['passed'] for r in reports.values())
+
+
+def fleet_summary(reports: dict) -> str:
+    """:func:`check_fleet`'s reports as text: every robot's :func:`summary`, each line
+    prefixed by its namespace, and the fleet's verdict last."""
+    lines = []
+    for ns, r in reports.items():
+        text = f"error: {r['error']}" if 'error' in r else summary(r)
+        lines += [f'{ns or "/"}: {line}' for line in text.split('\n')]
+    good = [ns or '/' for ns, r in reports.items() if r['passed']]
+    bad = [ns or '/' for ns, r in reports.items() if not r['passed']]
+    if bad:
+        lines.append(f"FLEET FAILED: {len(bad)} of {len(reports)} robots failed ({', '.join(bad)})"
+                     + (f"; passed: {', '.join(good)}" if good else ''))
+    else:
+        lines.append(f"FLEET PASSED: all {len(reports)} robots ({', '.join(good)})")
+    return '\n'.join(lines)
 
 
 def _sample_indices(run: Run, series, h: float):

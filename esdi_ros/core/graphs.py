@@ -37,7 +37,7 @@ from . import cdr
 from .errors import ParameterError
 
 #: what a node is in its graph
-ROLES = ('plant', 'sensor', 'filter', 'controller', 'tool')
+ROLES = ('plant', 'sensor', 'filter', 'controller', 'tool', 'clock')
 
 
 @dataclass(frozen=True)
@@ -229,7 +229,8 @@ GRAPHS = {
 }
 
 #: nodes that may run beside any graph (their params-file sections are validated when present)
-TOOL_NODES = (_n('recorder', 'tool'), _n('replay', 'tool', composable=False), _n('field_map', 'tool'))
+TOOL_NODES = (_n('recorder', 'tool'), _n('replay', 'tool', composable=False), _n('field_map', 'tool'),
+              _n('fleet_clock', 'clock'))
 
 DEFAULT_GRAPH = 'source_seeking'
 

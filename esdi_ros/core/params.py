@@ -156,6 +156,10 @@ REALTIME_COMMON = [
        low=0.0, low_open=True),
     _s('rt_priority', 0, 'realtime mode: SCHED_FIFO priority (1-99) of the stepping thread; 0: normal '
        'scheduling (where the process may not, one warning and normal scheduling)', '', low=0, high=99),
+    _s('clock_source', 'own', "'own': the plant publishes /clock and starts when wait_for is matched; 'fleet': "
+       'one robot of a fleet: the fleet_clock publishes /clock, the plant reports its readiness, starts at '
+       '/clock t_0 and steps k -> k+1 once its input of step k and /clock t_(k+1) are both in '
+       '(esdi_ros.nodes.fleet_clock)', choices=('own', 'fleet')),
 ]
 
 NODE_SPECS: dict[str, list[Spec]] = {
@@ -229,6 +233,19 @@ NODE_SPECS: dict[str, list[Spec]] = {
         _s('region', [0.0, 0.0, 0.0, 0.0], 'x0, x1, y0, y1 of the map; all equal: the square around '
            "psi's maximizer that esdi landscape uses", 'm', length=4),
         _s('resolution', 0.1, 'side of a map cell', 'm', low=0.0, low_open=True),
+    ],
+    # fleets (issue 9): see esdi_ros/nodes/fleet_clock.py
+    'fleet_clock': [
+        _s('graph', 'source_seeking', "the robots' graph (esdi_ros.core.graphs)", choices=('source_seeking', 'classical_es')),
+        _s('robots', ['robot'], 'namespaces of the robots, one graph each', min_length=1),
+        _s('wait_for', ['/robot/plant'], 'fully qualified names of the nodes whose readiness reports the '
+           'clock waits for before /clock t_0 (every robot\'s nodes, the recorder)', min_length=1),
+        SAMPLE_RATE,
+        _s('duration', 200.0, 'simulated time to run', 's', low=0.0, low_open=True),
+        _s('start_timeout', 30.0, 'wait at most this long for every node to be up and matched', 's',
+           low=0.0, low_open=True),
+        _s('step_timeout', 5.0, 'stop with an error if a step gets no input from every robot for this long', 's',
+           low=0.0, low_open=True),
     ],
     # recorder and replay (issue 4): see esdi_ros/nodes/recorder.py and replay.py
     'recorder': [

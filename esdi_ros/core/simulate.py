@@ -5,6 +5,7 @@
                           kernels in the same order: the same bits)
 * :func:`run_continuous`  the continuous-time model (eq. 25 or eq. 6) with solve_ivp
 * :func:`run_averaged`    the averaged system (eq. 33 or eq. 16)
+* :func:`run_fleet`       every robot of a fleet (:mod:`esdi_ros.core.fleet`), one run each
 * :func:`run_batch`       the digital loop for a batch of initial positions and/or dither
                           scales (e.g. a basin map), compiled, in threads, with a progress
                           bar (on Dask: :mod:`esdi_ros.sweeps`)
@@ -145,6 +146,19 @@ def run_averaged(sc: Scenario, duration: float | None = None, **kw) -> Trajector
     """The averaged system (eq. 33; eq. 16 for classical ES) sampled at t_k = k h
     (keywords: :func:`run_ss_averaged`, :func:`run_es_averaged`)."""
     return sc.spec.function('averaged')(sc, duration, **kw)
+
+
+def run_fleet(fleet, kind: str = 'digital', duration: float | None = None, **kw) -> dict:
+    """Every robot of a :class:`~esdi_ros.core.fleet.Fleet` offline: {namespace:
+    Trajectory}, in the fleet's order.  One run per robot of the function ``esdi
+    simulate`` runs for one scenario (``kind``: 'digital' :func:`run_digital`,
+    'continuous' :func:`run_continuous`, 'averaged' :func:`run_averaged`; ``kw`` go to
+    it): the robots of a fleet do not interact (one field, one simulated time), so each
+    robot's trajectory is its own single-robot run, bit for bit."""
+    run = {'digital': run_digital, 'continuous': run_continuous, 'averaged': run_averaged}.get(kind)
+    if run is None:
+        raise ParameterError(f'kind = {kind!r}: expected digital, continuous or averaged', 'kind')
+    return {ns: run(sc, duration, **kw) for ns, sc in fleet.robots.items()}
 
 
 def report(tr: 'Trajectory') -> dict:

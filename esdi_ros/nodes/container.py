@@ -7,9 +7,10 @@ Usage (a ROS install; ``esdi run --compose`` starts it the same way)::
         --ros-args --params-file config/fig4_disk_a1.yaml
 
 ``--nodes`` names nodes of the package by their default names (those of the graphs in
-:mod:`esdi_ros.core.graphs` and the tool nodes: recorder, field_map); each is created
-with that name and reads its section of the parameter files, exactly as when it runs
-alone.  In one process the messages between the nodes stay inside Fast DDS (no network
+:mod:`esdi_ros.core.graphs` and the tool nodes: recorder, field_map, fleet_clock), each
+optionally in a namespace (``a05/plant``: the plant of robot a05, whose fully qualified
+name is /a05/plant); each is created with that name and reads its section of the
+parameter files, exactly as when it runs alone.  In one process the messages between the nodes stay inside Fast DDS (no network
 stack, no second interpreter), the nodes on /clock share one time source, and the loop
 runs several times faster than with one process per node (bench/graph.py).  The process
 runs until every node has ended by itself or it gets SIGINT / SIGTERM; then the nodes
@@ -31,17 +32,19 @@ NAME = 'container'
 
 
 def node_classes(names) -> list:
-    """The rclpy Node classes of ``names`` (ValueError naming the bad one)."""
+    """[(rclpy Node class, namespace or None)] of ``names`` ('plant', 'a05/plant';
+    ValueError naming the bad one)."""
     known = graphs.composable_nodes()
     seen, out = set(), []
-    for name in names:
+    for full in names:
+        ns, _, name = full.strip('/').rpartition('/')
         if name not in known:
             raise ValueError(f'--nodes: no node {name!r} in the package (nodes: {", ".join(sorted(known))})')
-        if name in seen:
-            raise ValueError(f'--nodes: node {name!r} is named twice')
-        seen.add(name)
+        if full.strip('/') in seen:
+            raise ValueError(f'--nodes: node {full!r} is named twice')
+        seen.add(full.strip('/'))
         spec = known[name]
-        out.append(getattr(importlib.import_module(spec.module), spec.cls))
+        out.append((getattr(importlib.import_module(spec.module), spec.cls), f'/{ns}' if ns else None))
     return out
 
 
@@ -58,7 +61,7 @@ def main(args=None) -> int:
         return 2
     except SystemExit as exit_:                     # argparse printed its usage
         return int(exit_.code or 0)
-    return run_nodes(classes, argv, label=NAME)
+    return run_nodes([c for c, _ in classes], argv, label=NAME, namespaces=[ns for _, ns in classes])
 
 
 if __name__ == '__main__':

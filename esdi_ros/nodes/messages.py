@@ -29,7 +29,7 @@ from ..core import cdr
 from ..core.recording import FRAME_ID, step_stamp_ns
 from ..core.errors import ParameterError
 
-__all__ = ['FRAME_ID', 'DATA_DEPTH', 'RECORD_DEPTH', 'data_qos', 'record_qos', 'ready_qos', 'step_stamp_ns',
+__all__ = ['FRAME_ID', 'DATA_DEPTH', 'RECORD_DEPTH', 'data_qos', 'record_qos', 'ready_qos', 'step_stamp_ns', 'read_clock',
            'stamp_msg', 'stamp_ns', 'sample_index', 'stamped', 'float64', 'clock', 'read_stamped', 'read_float64',
            'message_class']
 
@@ -102,6 +102,11 @@ def float64(value: float) -> bytes:
 def clock(t_ns: int) -> bytes:
     """The serialized rosgraph_msgs/Clock."""
     return cdr.encode_clock(t_ns)
+
+
+def read_clock(data) -> int:
+    """t_ns of a serialized rosgraph_msgs/Clock."""
+    return cdr.stamp_ns(cdr.CLOCK, data)
 
 
 def read_stamped(data) -> tuple:

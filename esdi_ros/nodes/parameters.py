@@ -154,9 +154,11 @@ def _setting_file(node, name: str, argv):
 def scenario_of(path: str, argv):
     """The scenario of a node that stores or shows it (recorder, field_map):
     ``scenario_file`` = ``path``, else the first --params-file of the command line that is
-    a scenario (has the ``esdi`` section), else None."""
+    a scenario (has the ``esdi`` section), else None.  A Scenario, or a
+    :class:`~esdi_ros.core.fleet.Fleet` when the file names robots (esdi.robots, or
+    sections in a namespace)."""
     if path:
-        return scenario.load(path)
+        return _scenario_or_fleet(path)
     for f in params_files(argv):
         try:
             with open(f, encoding='utf-8') as fh:
@@ -164,13 +166,19 @@ def scenario_of(path: str, argv):
         except (OSError, yaml.YAMLError):
             continue
         if isinstance(doc, dict) and any(str(k).lstrip('/') == 'esdi' for k in doc):
-            sc = scenario.load(f)
+            sc = _scenario_or_fleet(f)
             with open(f, encoding='utf-8') as fh:
                 first = fh.readline()
             if first.startswith(GENERATED):             # esdi run's params.yaml: name the original
                 sc = dataclasses.replace(sc, source=first[len(GENERATED):].strip())
             return sc
     return None
+
+
+def _scenario_or_fleet(path):
+    from ..core import fleet
+    fl = fleet.load(path)
+    return fl.first if fl.namespaces == ('',) else fl
 
 
 # --- declaration and run-time changes -----------------------------------------------------

@@ -49,11 +49,11 @@ class Plant(SteppingPlant):
         self.v = tuple(float(x) for x in p['initial_velocity'])
         self.coefficients = self.step.coefficients
         qos = data_qos()
-        self.clock_pub = self.create_publisher(Clock, '/clock', qos)
+        self.clock_pub = self.make_clock(Clock, qos)
         self.pos_pub = self.create_publisher(PointStamped, 'position', qos)
         self.vel_pub = self.create_publisher(Vector3Stamped, 'velocity', qos)
         self.input_sub = self.create_subscription(Vector3Stamped, 'force', self.on_force, qos, raw=True)
-        self.data_pubs = (self.clock_pub, self.pos_pub, self.vel_pub)
+        self.data_pubs = tuple(p for p in (self.clock_pub, self.pos_pub, self.vel_pub) if p is not None)
         self.path = visual.PathBuffer(p['path_period'], p['path_publish_period'], p['path_length'])
         if self.path.enabled:
             self.path_pub = self.create_publisher(Path, 'path', qos)
@@ -69,7 +69,8 @@ class Plant(SteppingPlant):
         # go out while the sensor works (~10 % faster lockstep, bench/graph.py), so a node's
         # sim-time clock may still read t_(k-1) while it handles sample k
         self.pos_pub.publish(stamped(ns, q[0], q[1]))
-        self.clock_pub.publish(clock(ns))
+        if self.clock_pub is not None:
+            self.clock_pub.publish(clock(ns))
         self.vel_pub.publish(stamped(ns, v[0], v[1]))
         if self.path.enabled:
             msg = self.path.add(ns, q[0], q[1])
@@ -96,7 +97,7 @@ class Plant(SteppingPlant):
                 self.fail(f'force stamped t = {ns * 1e-9:.9g} s while waiting for the force of step {self.k} '
                           f'(t = {self.expected_ns * 1e-9:.9g} s): a sample was lost, duplicated or reordered')
                 return
-            self.advance(f)
+            self.lockstep_input(f)
             return
         self.take_input(sample_index(ns, self.h), f)
 

@@ -14,6 +14,10 @@ listeners do not hurt).  Matching on the writer's side is what makes a reliable,
 volatile writer deliver its first sample, so no sample is lost at the start.  A node
 whose endpoints appear late (a recorder that subscribes on discovery) passes ``ready=``
 so that it reports only when its set-up is complete.
+
+A node reports on the topic of its own namespace (``/a05/graph_ready``); a monitor that
+waits for nodes of several namespaces (the fleet clock, which waits for every robot's
+nodes) listens on each of their topics.
 """
 from __future__ import annotations
 
@@ -106,7 +110,11 @@ class ReadinessMonitor:
         self.wanted = {w if w.startswith('/') else f'{ns}/{w}': w for w in wait_for}
         self.reports: dict = {}
         self.on_change = None
-        self._sub = node.create_subscription(DiagnosticStatus, READY_TOPIC, self._on_report, ready_qos())
+        spaces = sorted({fqn.rsplit('/', 1)[0] for fqn in self.wanted} | {ns})
+        self._subs = [node.create_subscription(DiagnosticStatus, f'{s}/{READY_TOPIC}', self._on_report, ready_qos())
+                      for s in spaces]
+        self._sub = next(s for s in self._subs if s.topic_name == f'{ns}/{READY_TOPIC}')
+        self._own_topics = tuple(s.topic_name for s in self._subs)
 
     @guarded
     def _on_report(self, msg):
@@ -117,7 +125,7 @@ class ReadinessMonitor:
 
     def endpoints(self) -> dict:
         """{node fqn: counts}: the plant's own (live) and the reported ones."""
-        own = endpoint_counts(self.node, (self._sub.topic_name,))
+        own = endpoint_counts(self.node, self._own_topics)
         return {self.node.get_fully_qualified_name(): own, **self.reports}
 
     def problems(self) -> list:
@@ -127,17 +135,22 @@ class ReadinessMonitor:
         if missing:
             present = {(ns.rstrip('/') + '/' + n) for n, ns in self.node.get_node_names_and_namespaces()}
             reporters = {i.node_namespace.rstrip('/') + '/' + i.node_name
-                         for i in self.node.get_publishers_info_by_topic(self._sub.topic_name)}
+                         for s in self._subs for i in self.node.get_publishers_info_by_topic(s.topic_name)}
             for fqn, w in missing:
-                why = ('it publishes on ' + self._sub.topic_name + ', but nothing arrived' if fqn in reporters else
+                topic = f'{fqn.rsplit("/", 1)[0]}/{READY_TOPIC}'
+                why = ('it publishes on ' + topic + ', but nothing arrived' if fqn in reporters else
                        'it is in the graph but publishes no report' if fqn in present
                        else 'it is not in the graph: not started, or not discovered')
                 out.append(f"no readiness report from node '{w}' ({why})")
         eps = self.endpoints()
+        sides: dict = {}                    # (kind, topic) -> [(node, endpoints)]: one pass, not one per endpoint
+        for name, counts in eps.items():
+            for (kind, topic), (n, _) in counts.items():
+                sides.setdefault((kind, topic), []).append((name, n))
         for name, counts in eps.items():
             for (kind, topic), (_, low) in sorted(counts.items()):
                 other = 'sub' if kind == 'pub' else 'pub'
-                peers = [(n, c[(other, topic)][0]) for n, c in eps.items() if n != name and (other, topic) in c]
+                peers = [(n, k) for n, k in sides.get((other, topic), ()) if n != name]
                 need = sum(k for _, k in peers)
                 if low < need:
                     side = 'subscriptions' if kind == 'pub' else 'publishers'

@@ -88,6 +88,9 @@ def default_topics(topics, sc) -> list:
         return wanted
     if sc is None:
         return list(graphs.graph(graphs.DEFAULT_GRAPH).recorded_topics())
+    if hasattr(sc, 'robots'):                   # a fleet: every robot's topics in its namespace, one /clock
+        return list(dict.fromkeys(recording.resolve_topic(t, ns or '/') for ns, r in sc.robots.items()
+                                  for t in r.spec.recorded_topics(r.values)))
     return list(sc.spec.recorded_topics(sc.values))
 
 
@@ -118,8 +121,8 @@ class Recorder(Node):
     STOP_LAST = True
 
     @classmethod
-    def create(cls, argv):
-        return cls(argv)
+    def create(cls, argv, namespace=None):
+        return cls(argv) if namespace is None else cls(argv, namespace=namespace)
 
     @property
     def exit_code(self):
@@ -137,7 +140,8 @@ class Recorder(Node):
         attachments = {}
         sc = scenario_of(p['scenario_file'], argv)
         if sc is not None:
-            self.h, self.mode = sc.h, sc.node(sc.plant_node)['mode']
+            first = sc.first if hasattr(sc, 'robots') else sc
+            self.h, self.mode = first.h, first.node(first.plant_node)['mode']
             attachments = recording.scenario_attachment(sc)
         self.scenario = sc
         self.depth = p['queue_depth']

@@ -41,6 +41,10 @@ __all__ = ['EsdiNode', 'main', 'make_executor', 'spin', 'init_stoppable', 'stopp
 #: gets every sample; Fast DDS acknowledges within ~0.06 s with esdi run's 50 ms
 #: heartbeats).  The launcher escalates to SIGTERM after 5 s.
 STOP_ACK_TIMEOUT = 2.0
+#: set by ``esdi run --only`` on a host without the plant ('<t_N ns>:<start timeout s>'): a
+#: node on /clock ends itself once its clock reads t_N, and fails when no /clock after t_0
+#: arrives within the timeout (the plant's host is not reached)
+END_ENV = 'ESDI_END_AT'
 
 
 class EsdiNode(Node):
@@ -57,8 +61,8 @@ class EsdiNode(Node):
     REPORT = True           # run a ReadyReporter
     SIM_TIME = True         # may run on /clock (False: the plant)
 
-    def __init__(self):
-        super().__init__(self.KEY)
+    def __init__(self, namespace: str | None = None):
+        super().__init__(self.KEY, namespace=namespace)
         self.exit_code = None
         self.error = None
 
@@ -67,6 +71,22 @@ class EsdiNode(Node):
         self.build(self.values)
         refuse_invalid_changes(self, self.KEY, self.values, sim_time=self.SIM_TIME)
         self.reporter = ReadyReporter(self) if self.REPORT else None
+        end = os.environ.get(END_ENV)
+        if end and self.get_parameter('use_sim_time').value:
+            from .callbacks import steady_clock
+            self._end_ns, timeout = (int(end.split(':')[0]), float(end.split(':')[1]))
+            self._end_deadline = time.monotonic() + timeout + 5.0
+            self._end_timer = self.create_timer(0.1, self._check_end, clock=steady_clock())
+
+    def _check_end(self):
+        """``--only`` without the plant (:data:`END_ENV`): end at t_N; fail without /clock."""
+        now = self.get_clock().now().nanoseconds
+        if now >= self._end_ns:
+            self.finish(0)
+        elif now == 0 and time.monotonic() > self._end_deadline:
+            self.fail('no /clock from the plant: it runs on another host? check that it was started with the '
+                      'same --domain-id and --discovery-range (SUBNET across hosts) and that this host reaches it '
+                      '(multicast, or --peers ADDR)')
 
     def build(self, values: dict):
         raise NotImplementedError
@@ -159,12 +179,13 @@ def main(cls, args=None) -> int:
 
 # --- running nodes: one, or several in one process --------------------------------------
 
-def create(cls, argv):
+def create(cls, argv, namespace: str | None = None):
     """A node of class ``cls`` set up from the command line ``argv``: ``cls.create(argv)``
-    where the class has it (the recorder), else ``cls()`` then ``setup(argv)``."""
+    where the class has it (the recorder), else ``cls(namespace)`` then ``setup(argv)``
+    (``namespace`` None: the command line's ``__ns``, else the root)."""
     if hasattr(cls, 'create'):
-        return cls.create(argv)
-    node = cls()
+        return cls.create(argv) if namespace is None else cls.create(argv, namespace=namespace)
+    node = cls(namespace)
     try:
         node.setup(argv)
     except BaseException:
@@ -173,24 +194,41 @@ def create(cls, argv):
     return node
 
 
-def _name(node_or_cls) -> str:
+def status_name(node) -> str:
+    """A node's name on the status channel: its fully qualified name without the leading
+    slash ('a05/plant'; 'plant' at the root), the launcher's key of the node."""
+    fqn = getattr(node, 'get_fully_qualified_name', None)
+    return fqn().lstrip('/') if fqn is not None else node.get_name()
+
+
+def _argv_namespace(argv) -> str:
+    """The ``-r __ns:=/NS`` of a command line ('' if none)."""
+    for a in argv:
+        if a.startswith('__ns:='):
+            return a[len('__ns:='):].strip('/')
+    return ''
+
+
+def _name(node_or_cls, namespace=None, argv=()) -> str:
     try:
-        return node_or_cls.get_name()
+        return status_name(node_or_cls)
     except (AttributeError, TypeError):
-        return getattr(node_or_cls, 'KEY', '') or getattr(node_or_cls, '__name__', 'node')
+        base = getattr(node_or_cls, 'KEY', '') or getattr(node_or_cls, '__name__', 'node')
+        ns = (namespace or '').strip('/') or _argv_namespace(argv)
+        return f'{ns}/{base}' if ns else base
 
 
 def _report_end(node):
     """The node has ended by itself: its error line (stderr and status) and ``finished``."""
     node.reported = True
-    name = node.get_name()
+    name = status_name(node)
     if node.error:
         print(f'{name}: error: {node.error}', file=sys.stderr, flush=True)
         status.emit('error', name, message=node.error)
     status.emit('finished', name, code=node.exit_code)
 
 
-def run_nodes(classes, args=None, label: str | None = None) -> int:
+def run_nodes(classes, args=None, label: str | None = None, namespaces=None) -> int:
     """Run one node per class of ``classes`` in this process, on one executor, until every
     one has ended by itself (:meth:`EsdiNode.finish` / :meth:`EsdiNode.fail`), one has
     failed, or SIGINT / SIGTERM arrives; then stop them: first every node without
@@ -199,7 +237,8 @@ def run_nodes(classes, args=None, label: str | None = None) -> int:
     close (``close``).  A node whose callback raises is named (``<node>: error: ...`` on
     stderr, an ``error`` event on the status channel) and the process exits with 1.
     Exit codes: 0 done or stopped, 1 a node failed at run time, 2 bad parameters or
-    command line (``label`` names the process in messages about the command line)."""
+    command line (``label`` names the process in messages about the command line);
+    ``namespaces``: one per class (None: the command line's)."""
     argv = sys.argv if args is None else args
     label = label or _name(classes[0])
     for path in params_files(argv):
@@ -213,11 +252,11 @@ def run_nodes(classes, args=None, label: str | None = None) -> int:
         return 2
     nodes, code = [], 0
     try:
-        for cls in classes:
+        for cls, ns in zip(classes, namespaces or [None] * len(classes)):
             try:
-                nodes.append(create(cls, argv))
+                nodes.append(create(cls, argv, ns))
             except EsdiError as err:
-                name = _name(cls)
+                name = _name(cls, ns, argv)
                 print(f'{name}: error: {err}', file=sys.stderr)
                 status.emit('error', name, message=str(err))
                 status.emit('finished', name, code=2)
@@ -285,8 +324,8 @@ def _node_of(err: BaseException, nodes, label: str) -> str:
         if any(me is n for n in nodes):
             found = me
     if found is not None:
-        return found.get_name()
-    return nodes[0].get_name() if len(nodes) == 1 else label
+        return status_name(found)
+    return status_name(nodes[0]) if len(nodes) == 1 else label
 
 
 def share_time_source(nodes):

@@ -60,11 +60,11 @@ class SisoPlant(SteppingPlant):
         self.thetas = 0                       # thetas received (the k-th belongs to sample k)
         self.awaiting = False
         out = record_qos()
-        self.clock_pub = self.create_publisher(Clock, '/clock', data_qos())
+        self.clock_pub = self.make_clock(Clock, data_qos())
         self.state_pub = self.create_publisher(PointStamped, 'state', out)
         self.signal_pub = self.create_publisher(Float64, 'signal', out)
         self.input_sub = self.create_subscription(Float64, 'theta', self.on_theta, data_qos(), raw=True)
-        self.data_pubs = (self.clock_pub, self.state_pub, self.signal_pub)
+        self.data_pubs = tuple(p for p in (self.clock_pub, self.state_pub, self.signal_pub) if p is not None)
 
     def output(self, x) -> float:
         """y = h(x) = psi(x1 + 3 x2) (eq. 17): the kernels ``siso_output`` and ``psi``."""
@@ -78,7 +78,8 @@ class SisoPlant(SteppingPlant):
         self.awaiting = True
         x = self.x
         self.state_pub.publish(stamped(ns, float(x[0]), float(x[1])))
-        self.clock_pub.publish(clock(ns))
+        if self.clock_pub is not None:
+            self.clock_pub.publish(clock(ns))
         self.signal_pub.publish(float64(self.output(x)))
 
     def apply(self, theta):
@@ -100,7 +101,7 @@ class SisoPlant(SteppingPlant):
                           'duplicated (is another publisher on the theta topic?)')
                 return
             self.awaiting = False
-            self.advance(theta)
+            self.lockstep_input(theta)
             return
         self.take_input(j, theta)
 

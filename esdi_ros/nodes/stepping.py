@@ -35,7 +35,15 @@ Start
     of the previous sample had arrived in time), the loop's round-trip latency and
     whether the real-time priority was applied.
 
-At the end it publishes /clock = t_N, waits until its messages are acknowledged, prints
+``clock_source: fleet`` (one robot of a fleet, :mod:`esdi_ros.nodes.fleet_clock`)
+    The plant publishes no /clock and has no readiness monitor of its own: it reports its
+    readiness like the other nodes, starts when the fleet clock publishes /clock t_0, and
+    in lockstep steps k -> k+1 only once both its input of sample k and /clock t_(k+1)
+    have arrived (in either order).  The fleet clock publishes t_(k+1) when every robot's
+    input of sample k has arrived, so no robot's step k+1 starts before every robot has
+    finished step k: one simulated time for the fleet.
+
+At the end it publishes /clock = t_N (own clock), waits until its messages are acknowledged, prints
 one line ``<name>: summary {json}`` on stdout (steps, final state, wall time, rates) and
 sends the same summary as a ``summary`` event on the status channel
 (:mod:`esdi_ros.nodes.status`, what the launcher reads), then ends with code 0.  While
@@ -59,9 +67,9 @@ from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from ..core.errors import ParameterError
 from . import status
 from .callbacks import guarded, steady_clock
-from .messages import clock, step_stamp_ns
+from .messages import clock, read_clock, sample_index, step_stamp_ns
 from .readiness import ReadinessMonitor
-from .runtime import EsdiNode
+from .runtime import EsdiNode, status_name
 
 __all__ = ['SteppingPlant', 'RunningStats', 'tick_statistics', 'PROGRESS_PERIOD', 'ACK_TIMEOUT', 'SENT_RING',
            'MAX_CATCH_UP']
@@ -133,8 +141,22 @@ class SteppingPlant(EsdiNode):
     sets ``expected_ns``, ``sent_at`` and ``sent_wall``), :meth:`apply`,
     :meth:`input_name` and :meth:`final_report`."""
 
-    REPORT = False          # the plant waits for the others; nobody waits for it
-    SIM_TIME = False        # it publishes /clock
+    REPORT = False          # the plant waits for the others; nobody waits for it (own clock)
+    SIM_TIME = False        # it publishes /clock (own clock) or reads it raw (fleet)
+
+    def setup(self, argv):
+        super().setup(argv)
+        if not self.own_clock:          # a fleet's robot: the fleet clock waits for its report
+            from .readiness import ReadyReporter
+            self.reporter = ReadyReporter(self)
+
+    def make_clock(self, msg_type, qos):
+        """The /clock publisher (own clock), or None and a raw /clock subscription
+        (``clock_source: fleet``, module docstring)."""
+        if self.own_clock:
+            return self.create_publisher(msg_type, '/clock', qos)
+        self.tick_sub = self.create_subscription(msg_type, '/clock', self.on_tick, qos, raw=True)
+        return None
 
     def build(self, p):
         """The stepping machinery from the plant's values ``p``."""
@@ -151,8 +173,15 @@ class SteppingPlant(EsdiNode):
         self.start_timeout, self.step_timeout = p['start_timeout'], p['step_timeout']
         self.k = 0
         self.state = 'waiting'
-        self.monitor = ReadinessMonitor(self, p['wait_for'])
-        self.monitor.on_change = self.check_ready
+        self.own_clock = p['clock_source'] == 'own'
+        if not self.own_clock and self.mode != 'lockstep':
+            raise ParameterError("clock_source = 'fleet': expected mode = 'lockstep' (a fleet runs on one "
+                                 'simulated time)')
+        self.tick = -1                                     # fleet: the latest /clock sample
+        self.pending = None                                # fleet: the input of step k, waiting for tick k+1
+        self.monitor = ReadinessMonitor(self, p['wait_for']) if self.own_clock else None
+        if self.monitor is not None:
+            self.monitor.on_change = self.check_ready
         self.created = time.monotonic()
         self.watchdog = self.create_timer(0.1, self.on_watchdog, clock=steady_clock())
         self.rt_priority = p['rt_priority']
@@ -175,8 +204,9 @@ class SteppingPlant(EsdiNode):
     def start(self):
         self.state = 'running'
         waited = time.monotonic() - self.created
-        self.get_logger().info(f'graph matched after {waited:.2f} s ({", ".join(self.monitor.wanted.values())}); '
-                               f'running {self.n} steps of h = {self.h:g} s ({self.mode})')
+        how = (f'graph matched after {waited:.2f} s ({", ".join(self.monitor.wanted.values())})'
+               if self.monitor is not None else f'fleet clock started after {waited:.2f} s')
+        self.get_logger().info(f'{how}; running {self.n} steps of h = {self.h:g} s ({self.mode})')
         self.t0 = self.last_print = self.last_force_wall = time.monotonic()
         self.publish_sample()
         if self.mode == 'realtime':
@@ -197,6 +227,27 @@ class SteppingPlant(EsdiNode):
     def apply(self, u):
         """One step of the state under the held input u."""
         raise NotImplementedError
+
+    def lockstep_input(self, u):
+        """lockstep: the input of step k has arrived: step now (own clock), or once /clock
+        t_(k+1) is in too (fleet)."""
+        if self.own_clock or self.tick > self.k:
+            self.advance(u)
+        else:
+            self.pending = u
+
+    @guarded
+    def on_tick(self, data: bytes):
+        """fleet: /clock t_j from the fleet clock (t_0: start; t_(k+1): step k may end)."""
+        j = sample_index(read_clock(data), self.h)
+        if j <= self.tick:
+            return
+        self.tick = j
+        if self.state == 'waiting' and j == 0:
+            self.start()
+        elif self.state == 'running' and self.pending is not None and j > self.k:
+            u, self.pending = self.pending, None
+            self.advance(u)
 
     def advance(self, u):
         self.apply(u)
@@ -256,6 +307,11 @@ class SteppingPlant(EsdiNode):
     @guarded
     def on_watchdog(self):
         now = time.monotonic()
+        if self.state == 'waiting' and self.monitor is None:
+            if now - self.created > self.start_timeout:
+                self.fail(f'no /clock t_0 from the fleet clock after start_timeout = {self.start_timeout:g} s: '
+                          'is the fleet_clock running (and matched)?')
+            return
         if self.state == 'waiting':
             problems = self.monitor.problems()
             if not problems:
@@ -276,7 +332,7 @@ class SteppingPlant(EsdiNode):
             wall = now - self.t0
             print(f'{self.get_name()}: step {self.k} of {self.n}, t = {self.k * self.h:.6g} s, '
                   f'{self.k / wall:.0f} steps/s, {self.k * self.h / wall:.3g} x real time', flush=True)
-            status.emit('progress', self.get_name(), k=self.k, n=self.n, t=self.k * self.h,
+            status.emit('progress', status_name(self), k=self.k, n=self.n, t=self.k * self.h,
                         steps_per_s=self.k / wall, real_time_factor=self.k * self.h / wall)
 
     def _short(self, name: str) -> str:
@@ -292,6 +348,12 @@ class SteppingPlant(EsdiNode):
         raise NotImplementedError
 
     def stall_message(self) -> str:
+        if self.pending is not None:
+            return (f'no /clock t = {(self.k + 1) * self.h:.6g} s from the fleet clock within {self.step_timeout:g} s '
+                    f'(this robot\'s {self.input_name()} of step {self.k} is in): another robot is behind')
+        if self.monitor is None:
+            return (f'no {self.input_name()} for step {self.k} (t = {self.k * self.h:.6g} s) within '
+                    f"{self.step_timeout:g} s on topic '{self._short(self.input_sub.topic_name)}'")
         topic = self.input_sub.topic_name
         chain = self.monitor.upstream(topic)
         who = (f"node '{self._short(chain[0][0])}' on topic '{self._short(topic)}'" if chain
@@ -308,7 +370,8 @@ class SteppingPlant(EsdiNode):
     def complete(self):
         self.state = 'done'
         wall = time.monotonic() - self.t0
-        self.clock_pub.publish(clock(step_stamp_ns(self.n, self.h)))
+        if self.clock_pub is not None:
+            self.clock_pub.publish(clock(step_stamp_ns(self.n, self.h)))
         final, final_text = self.final_report()
         s = {**self.summary(wall, final), 'final_text': final_text}
         print(f'{self.get_name()}: summary {json.dumps(s)}', flush=True)
@@ -326,7 +389,7 @@ class SteppingPlant(EsdiNode):
                 pub.wait_for_all_acked(Duration(seconds=max(deadline - time.monotonic(), 0.0)))
         except RCLError:                # stopped (SIGINT) meanwhile: the context is gone
             pass
-        status.emit('summary', self.get_name(), summary=s)
+        status.emit('summary', status_name(self), summary=s)
         self.finish(0)
 
     def summary(self, wall: float, final: dict) -> dict:

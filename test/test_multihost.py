@@ -1,0 +1,115 @@
+"""One graph split across two hosts (issue 9): ``esdi run --only`` on two Linux network
+namespaces joined by a veth pair (test/netns.py: addresses from 198.18.0.0/15 on that pair
+only; created and deleted here), plant+sensor (and the recorder) on one, highpass+controller
+on the other, one ROS_DOMAIN_ID.  The halves form one lockstep graph over DDS: the bag
+equals the offline run bit for bit (the issue asks for 1e-9).  Discovery by multicast
+(SUBNET) and by static peers (LOCALHOST + --peers, no multicast); the other half missing:
+one error line that names its nodes and what to check."""
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import netns
+from esdi_ros.core import recording, scenario, simulate
+
+pytestmark = pytest.mark.ros
+
+CONFIG = Path(__file__).resolve().parents[1] / 'config'
+FIG4 = CONFIG / 'fig4_disk_a1.yaml'
+ESDI = [sys.executable, '-m', 'esdi_ros.cli']
+KEYS = (('position', 'q'), ('velocity', 'v'), ('force', 'f'), ('signal', 'y'), ('eta', 'eta'), ('signal_hp', 'y_hp'))
+
+
+@pytest.fixture
+def hosts():
+    why = netns.unavailable()
+    if why:
+        pytest.skip(f'network namespaces not available here: {why}')
+    with netns.two_hosts() as h:
+        yield h
+
+
+def _split_run(hosts, tmp_path, discovery, peers=False, duration=5):
+    domain = os.environ['ROS_DOMAIN_ID']
+    common = ['run', str(FIG4), '--duration', str(duration), '--no-progress', '--domain-id', domain,
+              '--discovery-range', discovery, '--compose', 'single']
+    a_extra = ['--peers', hosts.addr(hosts.b)] if peers else []
+    b_extra = ['--peers', hosts.addr(hosts.a)] if peers else []
+    bag = tmp_path / 'bag'
+    b = subprocess.Popen(hosts.cmd(hosts.b, [*ESDI, *common, '--only', 'highpass,controller', *b_extra,
+                                             '--run-dir', str(tmp_path / 'b')]),
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        a = subprocess.run(hosts.cmd(hosts.a, [*ESDI, *common, '--only', 'plant,sensor', *a_extra,
+                                               '--bag', str(bag), '--run-dir', str(tmp_path / 'a')]),
+                           capture_output=True, text=True, timeout=300)
+        b_out, b_err = b.communicate(timeout=120)
+    finally:
+        if b.poll() is None:
+            b.terminate()
+            b.wait(30)
+    return a, (b.returncode, b_out, b_err), bag
+
+
+def _assert_equals_offline(bag, duration):
+    run = recording.read_run(bag)
+    ref = simulate.run_digital(scenario.load(FIG4, [f'plant.duration={float(duration)}']))
+    for topic, key in KEYS:
+        v = np.asarray(run[topic].values)
+        v = v[:, :2] if v.ndim == 2 else v
+        assert np.array_equal(v, ref.data[key]), topic
+
+
+def _over_the_veth(hosts, before, after, steps):
+    """Packets the veth carried during the run: at least one per step and topic crossing it."""
+    return after[hosts.a]['tx_packets'] - before[hosts.a]['tx_packets'] >= steps
+
+
+def test_two_hosts_over_multicast_discovery(hosts, tmp_path):
+    before = {ns: hosts.counters(ns) for ns in (hosts.a, hosts.b)}
+    a, (b_rc, b_out, b_err), bag = _split_run(hosts, tmp_path, 'SUBNET')
+    after = {ns: hosts.counters(ns) for ns in (hosts.a, hosts.b)}
+    assert a.returncode == 0, a.stderr + a.stdout
+    assert b_rc == 0, b_err
+    assert 'ran to t = 5 s with the plant elsewhere' in b_out
+    _assert_equals_offline(bag, 5)
+    steps = 1000
+    assert _over_the_veth(hosts, before, after, steps), (before, after)   # it really went over the network
+
+
+def test_two_hosts_with_static_peers_and_no_multicast(hosts, tmp_path):
+    """LOCALHOST discovery does not leave a host; --peers names the other one
+    (ROS_STATIC_PEERS): the graph forms all the same."""
+    a, (b_rc, _, b_err), bag = _split_run(hosts, tmp_path, 'LOCALHOST', peers=True, duration=3)
+    assert a.returncode == 0, a.stderr + a.stdout
+    assert b_rc == 0, b_err
+    _assert_equals_offline(bag, 3)
+
+
+def test_the_other_half_missing_is_named_with_what_to_check(hosts, tmp_path):
+    domain = os.environ['ROS_DOMAIN_ID']
+    r = subprocess.run(hosts.cmd(hosts.a, [*ESDI, 'run', str(FIG4), '--no-progress', '--domain-id', domain,
+                                           '--discovery-range', 'SUBNET', '--only', 'plant,sensor',
+                                           '--set', 'plant.start_timeout=3.0']),
+                       capture_output=True, text=True, timeout=120)
+    assert r.returncode == 1
+    line = [ln for ln in r.stderr.splitlines() if ln.startswith('esdi run: error:')]
+    assert line, r.stderr
+    assert "no readiness report from node 'highpass'" in line[0] and 'not in the graph' in line[0]
+    assert 'the nodes not started here (highpass, controller) must run with --domain-id ' + domain in line[0]
+    assert '--peers' in line[0] and 'Traceback' not in r.stderr
+
+
+def test_only_names_unknown_nodes_in_one_line():
+    r = subprocess.run([*ESDI, 'run', str(FIG4), '--only', 'plant,lidar'], capture_output=True, text=True, timeout=60)
+    assert r.returncode == 2 and "--only 'plant,lidar': no node 'lidar' in this run" in r.stderr, r.stderr
+    r = subprocess.run([*ESDI, 'run', str(FIG4), '--only', 'highpass', '--bag', '/tmp/never-written'],
+                       capture_output=True, text=True, timeout=60)
+    assert r.returncode == 2 and "record on the plant's host" in r.stderr, r.stderr
+    r = subprocess.run([*ESDI, 'run', str(FIG4), '--peers', 'no such host!'], capture_output=True, text=True,
+                       timeout=60)
+    assert r.returncode == 2 and "--peers 'no such host!': expected an IP address or a host name" in r.stderr
