@@ -7,8 +7,11 @@ two tables.
    (default 1, 4, 16, 64) robots of Fig. 4's gains (disk a = 1) on a grid of start points,
    in lockstep on one simulated time (fleet_clock), three ways:
 
-   - ``separate``: one process per node (4 per robot; only up to ``--separate-max``
-     robots: 64 robots would be 256 interpreters of ~60 MB);
+   - ``separate``: one process per node (4 per robot; only up to ``--separate-max`` = 4
+     robots by default: 16 robots, 65 processes on this 2-core machine, had not finished the
+     readiness handshake after 300 s, load average 42 -- 65 Fast DDS participants
+     discovering each other and 65 interpreters polling their matched counts; 64 robots
+     would be 257 interpreters of ~75 MB);
    - ``robot``: one process per robot (``--compose robot``);
    - ``single``: every node of the fleet in one process (``--compose single``).
 
@@ -20,7 +23,7 @@ two tables.
    ``--repeat`` times; steps/s (median) and their ratio.  Goal: two hosts / one host >= 0.5.
    Skipped with the reason where network namespaces are not available.
 
-Tiny run (``make test``, test/test_bench.py): ``--robots 1,2 --steps 100 --repeat 1``.
+Tiny run (``make test``, test/test_bench.py): ``--robots 2 --steps 100 --repeat 1``.
 
     .venv/bin/python bench/fleet.py [--robots 1,4,16,64] [--steps 2000] [--repeat 2]
 """
@@ -46,11 +49,14 @@ FIG4 = ROOT / 'config' / 'fig4_disk_a1.yaml'
 
 
 def fleet_of(n: int, steps: int) -> fleet.Fleet:
-    """n robots of Fig. 4 (a = 1) started on a grid over [-9, 9]^2, ``steps`` steps."""
+    """n robots of Fig. 4 (a = 1) started on a grid over [-9, 9]^2, ``steps`` steps (start
+    timeout 300 s: 16 robots as separate processes take more than the default 30 s to start
+    here)."""
     side = max(1, int(round(n ** 0.5 + 0.4999)))
     doc = {'esdi': {'ros__parameters': {'graph': 'source_seeking', 'robots': [f'r{i:02d}' for i in range(n)]}},
            '/**': {'ros__parameters': {'sample_rate': 200.0}},
-           '/**/plant': {'ros__parameters': {'duration': steps * 0.005, 'mode': 'lockstep'}},
+           '/**/plant': {'ros__parameters': {'duration': steps * 0.005, 'mode': 'lockstep',
+                                             'start_timeout': 300.0}},      # 65 processes start on 2 cores
            '/**/sensor': {'ros__parameters': {'use_sim_time': True, 'field': {'type': 'paper_eq36'}}},
            '/**/highpass': {'ros__parameters': {'use_sim_time': True}},
            '/**/controller': {'ros__parameters': {'use_sim_time': True, 'epsilon': 0.1,
@@ -162,7 +168,7 @@ def main(argv=None):
     ap.add_argument('--robots', default='1,4,16,64', type=lambda s: [int(x) for x in s.split(',')])
     ap.add_argument('--steps', type=int, default=2000)
     ap.add_argument('--repeat', type=int, default=2)
-    ap.add_argument('--separate-max', type=int, default=16)
+    ap.add_argument('--separate-max', type=int, default=4)
     args = ap.parse_args(argv)
     os.environ.setdefault('ROS_DOMAIN_ID', str(launch.choose_domain_id()))
     os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')

@@ -326,21 +326,25 @@ def remove_stale_shm(files: set) -> list:
 
 
 def kill_and_clean(proc, timeout: float = 10.0) -> list:
-    """SIGKILL ``proc`` (a Popen or a pid), wait for it, and remove the Fast DDS
-    shared-memory files it owned that no live process uses (what the launcher does for a
-    node it had to kill); returns the files removed."""
-    pid = getattr(proc, 'pid', proc)
-    locks = shm_files(pid)
-    try:
-        os.kill(pid, signal.SIGKILL)
-    except ProcessLookupError:
-        pass
-    if hasattr(proc, 'wait'):
-        proc.wait(timeout)
-    else:
-        deadline = time.monotonic() + timeout
-        while time.monotonic() < deadline and process_running(pid):
-            time.sleep(0.02)
+    """SIGKILL ``proc`` (a Popen or a pid, or a list of them), wait for it, and remove the
+    Fast DDS shared-memory files it owned that no live process uses (what the launcher does
+    for a node it had to kill); returns the files removed.  Processes that talked to each
+    other map each other's segments: kill them in one call, so that each one's files are
+    looked at only when all are gone."""
+    procs = list(proc) if isinstance(proc, (list, tuple)) else [proc]
+    locks = set().union(*(shm_files(getattr(p, 'pid', p)) for p in procs))
+    for p in procs:
+        try:
+            os.kill(getattr(p, 'pid', p), signal.SIGKILL)
+        except ProcessLookupError:
+            pass
+    deadline = time.monotonic() + timeout
+    for p in procs:
+        if hasattr(p, 'wait'):
+            p.wait(max(deadline - time.monotonic(), 0.1))
+        else:
+            while time.monotonic() < deadline and process_running(p):
+                time.sleep(0.02)
     return remove_stale_shm(owned_shm(locks))
 
 
@@ -734,8 +738,11 @@ class Graph:
         files = self.write_files()
         env = self.env()
         commands = {}
-        for proc in self.processes:
-            log = self.run_dir / f"{proc.name.replace('/', '.')}.log"
+        for i, proc in enumerate(self.processes):
+            name = proc.name.replace('/', '.')
+            if len(name) > 120:         # a composed fleet: 'a.plant+a.sensor+...' exceeds a file name
+                name = f'process{i}-{proc.nodes[0].replace("/", ".")}-and-{len(proc.nodes) - 1}-more'
+            log = self.run_dir / f'{name}.log'
             for n in proc.nodes:
                 self.logs[n] = log
             cmd = proc.command(files)

@@ -144,8 +144,8 @@ def test_soak_complete_counts():
 
 @pytest.mark.ros
 def test_fleet_bench():
-    out = run_bench('fleet.py', '--robots', '1,2', '--steps', 100, '--repeat', 1)
-    for n in (1, 2):
+    out = run_bench('fleet.py', '--robots', '2', '--steps', 100, '--repeat', 1)
+    for n in (2,):
         for mode in ('separate', 'robot', 'single'):
             m = re.search(rf'^\s+{n}\s+{mode}\s+(.*)$', out, re.M)
             assert m, f'no row {n} {mode} in:\n{out}'

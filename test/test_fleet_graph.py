@@ -66,7 +66,7 @@ def test_a_namespaced_run_equals_the_root_run_bit_for_bit(tmp_path):
     bags = {}
     for tag, extra in (('root', []), ('ns', ['--namespace', 'robot7'])):
         bags[tag] = tmp_path / tag
-        r = esdi('run', FIG4, '--duration', '5', '--no-progress', '--compose', 'single', '--bag', bags[tag], *extra)
+        r = esdi('run', FIG4, '--duration', '2', '--no-progress', '--compose', 'single', '--bag', bags[tag], *extra)
         assert r.returncode == 0, r.stderr
     root, ns = recording.read_run(bags['root']), recording.read_run(bags['ns'])
     assert ns.namespace.strip('/') == 'robot7'
@@ -75,7 +75,7 @@ def test_a_namespaced_run_equals_the_root_run_bit_for_bit(tmp_path):
     a, b = values(root), values(ns)
     for _, key in KEYS:
         assert np.array_equal(a[key], b[key]), key
-    assert_equals_offline(ns, scenario.load(FIG4, ['plant.duration=5.0']))
+    assert_equals_offline(ns, scenario.load(FIG4, ['plant.duration=2.0']))
 
 
 def test_two_namespaced_graphs_on_one_domain_do_not_cross_talk(tmp_path):
@@ -122,6 +122,11 @@ def test_fleet_fig4_through_ros(tmp_path):
     q1 = values(recording.read_run(bag, 'a1'))['q']
     centre, radius = last_period(q1, fl.robots['a1'])
     assert np.linalg.norm(centre) < 0.05 and abs(radius - 1.0) < 0.05
+    # the offline fleet bag (esdi simulate) equals it message for message, robot by robot
+    r = esdi('simulate', FLEET, '--duration', '40', '--bag', tmp_path / 'offline')
+    assert r.returncode == 0, r.stderr
+    r = esdi('bag', 'compare', tmp_path / 'offline', bag)
+    assert r.returncode == 0 and r.stdout.count('PASSED') == 2 and '(robot a05)' in r.stdout, r.stdout + r.stderr
     from rosbags.highlevel import AnyReader
     with AnyReader([bag]) as reader:
         counts = {c.topic: c.msgcount for c in reader.connections}

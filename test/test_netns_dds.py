@@ -4,8 +4,10 @@ what makes rclpy nodes (Fast DDS) in one host find and talk to those in the othe
 Findings (ROS 2 Jazzy, rmw_fastrtps_cpp 8.4, Fast DDS 2.14), each one a test below:
 
 * ``ROS_AUTOMATIC_DISCOVERY_RANGE=SUBNET`` (both sides): found by multicast SPDP over the
-  veth.  Fast DDS sends multicast out of each interface itself, so it does not even need
-  the namespace's ``224.0.0.0/4`` route (netns.py adds it anyway).
+  veth (test_multihost.py runs the graph so).  Fast DDS sends multicast out of each
+  interface itself, so it does not even need the namespace's ``224.0.0.0/4`` route (netns.py
+  adds it anyway).  Latency over the veth measured 0.6-0.8 ms one way, as on one host: the
+  Python work dominates.
 * ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST`` (both sides): no multicast at all, and the
   two hosts never meet (not one packet on the veth) -- until ``ROS_STATIC_PEERS`` names the
   other side's address (one side naming the other is enough; the test sets it on both).
@@ -131,57 +133,6 @@ sys.exit(0 if 'end' in marks else 1)
 '''
 
 # pong echoes /ping to /pong; ping sends one at a time, N + 10 (the first 10 not counted)
-PINGPONG = '''
-import json, statistics, sys, time
-import rclpy
-from rclpy.executors import ExternalShutdownException
-from rclpy.qos import QoSProfile, ReliabilityPolicy
-from std_msgs.msg import Float64
-
-role, n, timeout = sys.argv[1], int(sys.argv[2]), float(sys.argv[3])
-rclpy.init()
-node = rclpy.create_node('netns_' + role)
-qos = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
-out, code = None, 0
-try:
-    if role == 'pong':
-        pub = node.create_publisher(Float64, '/netns_pong', qos)
-        node.create_subscription(Float64, '/netns_ping', pub.publish, qos)
-        print('ready', flush=True)
-        rclpy.spin(node)
-    else:
-        pub = node.create_publisher(Float64, '/netns_ping', qos)
-        back = []
-        node.create_subscription(Float64, '/netns_pong', lambda m: back.append((time.monotonic(), m.data)), qos)
-        deadline = time.monotonic() + timeout
-        while (pub.get_subscription_count() == 0 or node.count_publishers('/netns_pong') == 0) \\
-                and time.monotonic() < deadline:
-            rclpy.spin_once(node, timeout_sec=0.05)
-        rtt = []
-        while len(rtt) < n + 10 and time.monotonic() < deadline:
-            t = time.monotonic()
-            pub.publish(Float64(data=t))
-            while not any(s == t for _, s in back) and time.monotonic() < min(deadline, t + 1.0):
-                rclpy.spin_once(node, timeout_sec=0.01)
-            rtt += [r - s for r, s in back if s == t]
-            back.clear()
-        rtt = sorted(rtt[10:])
-        out = {'n': len(rtt)}
-        if rtt:
-            out.update(rtt_ms_median=1e3 * statistics.median(rtt), rtt_ms_p10=1e3 * rtt[len(rtt) // 10],
-                       rtt_ms_p90=1e3 * rtt[9 * len(rtt) // 10])
-        code = 0 if len(rtt) == n else 1
-except (KeyboardInterrupt, ExternalShutdownException):
-    pass
-finally:
-    node.destroy_node()
-    rclpy.try_shutdown()
-if out is not None:
-    print(json.dumps(out), flush=True)
-sys.exit(code)
-'''
-
-
 def dds_env(**dds) -> dict:
     """The environment of a child: this session's (ROS_DOMAIN_ID, ESDI_TEST_SESSION, ...)
     with no DDS setting but ``dds``."""
@@ -265,7 +216,7 @@ def hosts():
 @pytest.fixture
 def scripts(tmp_path):
     out = {}
-    for name, text in (('pub', PUB), ('sub', SUB), ('pingpong', PINGPONG)):
+    for name, text in (('pub', PUB), ('sub', SUB)):
         out[name] = tmp_path / f'{name}.py'
         out[name].write_text(text)
     return out
@@ -289,15 +240,6 @@ def stream(h, scripts, tmp_path, pub_ns, sub_ns, pub_env, sub_env, timeout=12.0)
         pub.stop()
     assert_no_shm_left(pub, sub)
     return res
-
-
-def test_subnet_multicast_discovery_across_the_hosts(hosts, scripts, tmp_path):
-    env = dds_env(ROS_AUTOMATIC_DISCOVERY_RANGE='SUBNET')
-    res = stream(hosts, scripts, tmp_path, hosts.a, hosts.b, env, env)
-    assert res['received'] >= WINDOW, res
-    assert res['rx_packets'][netns.VETH] >= UDP, res              # over the veth, not SHM (below)
-    print(f'SUBNET across the veth: one-way latency median {res["latency_ms_median"]:.2f} ms, '
-          f'p90 {res["latency_ms_p90"]:.2f} ms')
 
 
 def test_static_peers_are_what_connects_localhost_discovery(hosts, scripts, tmp_path):
@@ -344,32 +286,3 @@ def test_builtin_transports_udpv4_turns_shared_memory_off(hosts, scripts, tmp_pa
                    *[dds_env(ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST', FASTDDS_BUILTIN_TRANSPORTS='UDPv4')] * 2)
     assert local['received'] >= WINDOW and local['rx_packets']['udp'] <= SHM, local
     assert local['pub_shm_locks'] >= 1, local
-
-
-def rtt(h, scripts, tmp_path, pong_ns, env, n=200) -> dict:
-    tag = f'{len(list(tmp_path.glob("*.log")))}'
-    pong = Child(h.cmd(pong_ns, [PYTHON, str(scripts['pingpong']), 'pong', '0', '0']), env, tmp_path / f'pong{tag}.log')
-    try:
-        ping = Child(h.cmd(h.a, [PYTHON, str(scripts['pingpong']), 'ping', str(n), '15']), env,
-                     tmp_path / f'ping{tag}.log')
-        try:
-            ping.wait(30)
-        finally:
-            ping.stop()
-        res = ping.result()
-    finally:
-        pong.stop()
-    assert_no_shm_left(pong, ping)
-    return res
-
-
-def test_round_trip_latency_across_the_hosts_and_on_one(hosts, scripts, tmp_path):
-    """Round trips of a Float64 (reliable), ping in host a, pong in b or in a (SHM); the
-    numbers are printed (pytest -s); asserted only to be sane."""
-    env = dds_env(ROS_AUTOMATIC_DISCOVERY_RANGE='SUBNET')
-    across = rtt(hosts, scripts, tmp_path, hosts.b, env)
-    one = rtt(hosts, scripts, tmp_path, hosts.a, env)
-    for name, res in (('across the veth', across), ('one host (SHM)', one)):
-        assert res['n'] == 200 and res['rtt_ms_median'] < 100, res
-        print(f'round trip {name}: median {res["rtt_ms_median"]:.2f} ms, p10 {res["rtt_ms_p10"]:.2f} ms, '
-              f'p90 {res["rtt_ms_p90"]:.2f} ms')

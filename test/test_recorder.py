@@ -162,8 +162,7 @@ def test_sigkill_keeps_the_flushed_chunks(tmp_path):
     rec = recorder(path, 'flush_interval:=0.2', 'chunk_size:=4096')
     pub = publisher(100000, 500)
     time.sleep(3.0)
-    kill(rec)
-    kill(pub)
+    kill([rec, pub])                    # both at once: each maps the other's Fast DDS segment
     assert not (path / 'metadata.yaml').exists()
     r = bag.BagReader(path)
     assert not r.complete

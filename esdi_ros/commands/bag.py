@@ -32,6 +32,8 @@ def add_arguments(p):
     cmp_.add_argument('--tolerance', type=float, default=1e-9, metavar='X',
                       help='largest allowed difference of any value (default 1e-9)')
     cmp_.add_argument('--json', action='store_true', help='print as JSON')
+    cmp_.add_argument('--namespace', default=None, metavar='NS',
+                      help="compare only this robot's topics (default: every robot of the bags, by namespace)")
     conv = sub.add_parser('convert', help='write a new bag from an existing one (split or not), like ros2 bag '
                           'convert: some topics, a log-time window, another compression, split into files; the '
                           'attachments (the scenario) and custom_data are copied')
@@ -85,11 +87,21 @@ def run(args) -> int:
             print_info(rep)
         return 0
     from ..core import checks
-    res = checks.compare_runs(recording.read_run(args.a), recording.read_run(args.b), args.tolerance)
-    if args.json:
-        print(json.dumps(res, indent=2))
+    if args.namespace is not None:
+        runs = {args.namespace: (recording.read_run(args.a, args.namespace), recording.read_run(args.b, args.namespace))}
     else:
-        print(f"{res['a']} vs {res['b']}:")
+        fa, fb = recording.read_fleet(args.a), recording.read_fleet(args.b)
+        if list(fa) != list(fb):
+            raise recording.BagError(f'{args.a} and {args.b} hold different robots ({", ".join(fa) or "/"} and '
+                                     f'{", ".join(fb) or "/"}): compare one with --namespace')
+        runs = {ns: (fa[ns], fb[ns]) for ns in fa}
+    results = {ns: checks.compare_runs(a, b, args.tolerance) for ns, (a, b) in runs.items()}
+    if args.json:
+        print(json.dumps(results[next(iter(results))] if len(results) == 1 else
+                         {'robots': results, 'passed': all(r['passed'] for r in results.values())}, indent=2))
+        return 0 if all(r['passed'] for r in results.values()) else 1
+    for ns, res in results.items():
+        print(f"{res['a']} vs {res['b']}" + (f' (robot {ns})' if len(results) > 1 else '') + ':')
         for rel, t in res['topics'].items():
             if 'log_times_equal' not in t:
                 print(f"  {rel:10s} counts {t['count'][0]} / {t['count'][1]}")
@@ -98,7 +110,7 @@ def run(args) -> int:
                   f"{'equal' if t['log_times_equal'] else 'DIFFER'}, stamps {'equal' if t['stamps_equal'] else 'DIFFER'}, "
                   f"max |difference| {t['max_value_difference']:.3g}, {t['identical_payloads']} identical payloads")
         print(('PASSED' if res['passed'] else 'FAILED') + f" (tolerance {res['tolerance']:g})")
-    return 0 if res['passed'] else 1
+    return 0 if all(r['passed'] for r in results.values()) else 1
 
 
 def info(r) -> dict:

@@ -260,7 +260,8 @@ NODE_SPECS: dict[str, list[Spec]] = {
         _s('flush_interval', 1.0, 'finish the current chunk at least this often (wall clock)', 's',
            low=0.0, low_open=True),
         _s('compression', 'zstd', 'chunk compression', choices=('zstd', 'lz4', 'none')),
-        _s('queue_depth', 1000, 'depth of each subscription queue (keep last)', 'messages', low=1),
+        _s('queue_depth', 10000, 'depth of each subscription queue (keep last; the publishers keep as many: a '
+           'recorder may lag this far behind before a sample is lost)', 'messages', low=1),
         _s('fsync', False, 'fsync the bag after every chunk (survives power loss; slower)'),
         _s('max_bag_size', 0, 'split the bag (as ros2 bag record --max-bag-size): start the next file '
            '<name>_<i>.mcap once the current one holds this many bytes and a chunk; 0 = no split, else >= 1024',

@@ -40,8 +40,11 @@ DATA_DEPTH = 10000
 #: In lockstep the loop has one sample in flight, but a recorder may lag further behind,
 #: and a reliable keep-last writer drops what a reader has not acknowledged once its
 #: history is full (measured: 1 to 3 % of theta_hat lost in mid-run with depth 100 at
-#: 400-800 steps/s and a recorder of 8 topics; none in mid-run with 1000).
-RECORD_DEPTH = 1000
+#: 400-800 steps/s and a recorder of 8 topics; none in mid-run with 1000 on a quiet machine,
+#: but 23 of 15 000 states lost with 1000 in a full test run on 2 busy cores, 2026-12-16: the
+#: recorder lagged more than 1000 samples; 10000, as every data topic, tolerates 13 s of lag
+#: at 760 steps/s).
+RECORD_DEPTH = 10000
 
 
 # --- QoS -------------------------------------------------------------------------------

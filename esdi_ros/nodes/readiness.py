@@ -5,8 +5,9 @@ Every node that the plant waits for (plant parameter ``wait_for``) publishes a
 DiagnosticStatus, reliable, transient local, depth 1): its fully qualified name and, for
 each topic it publishes or subscribes, the number of its endpoints and their smallest
 matched count (``get_subscription_count`` / ``get_publisher_count``).  It re-publishes
-whenever these change (checked every :data:`REPORT_PERIOD` = 0.1 s on the steady clock)
-and repeats an unchanged report every :data:`REPORT_REPEAT` = 1 s.  The plant
+whenever these change (checked every :data:`REPORT_PERIOD` = 0.1 s on the steady clock,
+every :data:`REPORT_REPEAT` once the loop runs: its /clock is past t_0) and repeats an
+unchanged report every :data:`REPORT_REPEAT` = 1 s.  The plant
 (:class:`ReadinessMonitor`) starts step 0 only when every waited-for node has reported
 and, among the plant and those nodes, every publisher is matched with every subscription
 of its topic and vice versa (matched counts >= the endpoints of the other side; extra
@@ -65,17 +66,31 @@ class ReadyReporter:
     they change (module docstring).  ``ready()`` (optional) gates the reports: a node that
     creates endpoints later reports only once ``ready()`` is true."""
 
-    def __init__(self, node, ready=None, period: float = REPORT_PERIOD):
+    def __init__(self, node, ready=None, period: float = REPORT_PERIOD, running=None):
         self.node, self.ready = node, ready
+        self.running = running if running is not None else self._sim_time_runs
         self._pub = node.create_publisher(DiagnosticStatus, READY_TOPIC, ready_qos())
         self._exclude = (self._pub.topic_name,)
         self._last = None
         self._sent = 0
+        self._timer, self._slow = None, False
         self._timer = node.create_timer(period, self.report, clock=steady_clock())
         self.report()
 
+    def _sim_time_runs(self) -> bool:
+        """The loop runs: this node's /clock is past t_0 (every node is matched by then)."""
+        return bool(self.node.get_parameter('use_sim_time').value) and self.node.get_clock().now().nanoseconds > 0
+
     @guarded
     def report(self):
+        if not self._slow and self._timer is not None and self.running():
+            # the loop runs: look once a second only (a graph still starting on the same domain,
+            # whose /clock this node may see, still gets changes within a second); 65 nodes of a
+            # fleet in one process polling their counts 10 times a second cost a third of the
+            # lockstep rate (bench/fleet.py)
+            self._slow = True
+            self.node.destroy_timer(self._timer)
+            self._timer = self.node.create_timer(REPORT_REPEAT, self.report, clock=steady_clock())
         if self.ready is not None and not self.ready():
             return
         counts = endpoint_counts(self.node, self._exclude)

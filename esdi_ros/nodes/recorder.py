@@ -73,7 +73,7 @@ DISCOVERY_PERIOD = 0.05       # s between looks at the graph for the topics' pub
 #: [latest /clock step - RESYNC_WINDOW, latest + 1]; outside (a message was lost) the count
 #: restarts at the latest /clock.  The queues are deeper than the window: the publishers
 #: keep messages.DATA_DEPTH = 10000 samples (the classical graph's messages.RECORD_DEPTH
-#: = 1000), the recorder's subscriptions ``queue_depth`` (default 1000).
+#: as many), the recorder's subscriptions ``queue_depth`` (default 10000).
 RESYNC_WINDOW = 100
 QUIET = 0.2                   # s without a message that ends the drain after a stop
 DRAIN_LIMIT = 3.0             # s at most for the drain (esdi run sends SIGTERM 5 s after SIGINT)

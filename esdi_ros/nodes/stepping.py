@@ -41,7 +41,9 @@ Start
     in lockstep steps k -> k+1 only once both its input of sample k and /clock t_(k+1)
     have arrived (in either order).  The fleet clock publishes t_(k+1) when every robot's
     input of sample k has arrived, so no robot's step k+1 starts before every robot has
-    finished step k: one simulated time for the fleet.
+    finished step k: one simulated time for the fleet.  Without /clock t_0 it fails after
+    ``start_timeout`` + 10 s (the fleet clock's own timeout, which names what is missing,
+    comes first).
 
 At the end it publishes /clock = t_N (own clock), waits until its messages are acknowledged, prints
 one line ``<name>: summary {json}`` on stdout (steps, final state, wall time, rates) and
@@ -148,7 +150,7 @@ class SteppingPlant(EsdiNode):
         super().setup(argv)
         if not self.own_clock:          # a fleet's robot: the fleet clock waits for its report
             from .readiness import ReadyReporter
-            self.reporter = ReadyReporter(self)
+            self.reporter = ReadyReporter(self, running=lambda: self.state != 'waiting')
 
     def make_clock(self, msg_type, qos):
         """The /clock publisher (own clock), or None and a raw /clock subscription
@@ -308,7 +310,8 @@ class SteppingPlant(EsdiNode):
     def on_watchdog(self):
         now = time.monotonic()
         if self.state == 'waiting' and self.monitor is None:
-            if now - self.created > self.start_timeout:
+            # 10 s after the fleet clock's own timeout: its error, which names what is missing, comes first
+            if now - self.created > self.start_timeout + 10.0:
                 self.fail(f'no /clock t_0 from the fleet clock after start_timeout = {self.start_timeout:g} s: '
                           'is the fleet_clock running (and matched)?')
             return
