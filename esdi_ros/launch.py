@@ -37,7 +37,15 @@ DDS isolation: ``ROS_DOMAIN_ID`` is ``domain_id`` if given, else the environment
 ``discovery_range`` if given, else the environment's, else ``LOCALHOST``.  Fast DDS gets
 the profile :data:`FASTDDS_PROFILE` (<run dir>/fastdds.xml: 50 ms heartbeats).
 
-End: when the plant reports ``finished`` with 0 the run is complete; the plant's own
+Robots (:mod:`esdi_ros.core.fleet`): a scenario run under a namespace starts its nodes with
+``-r __ns:=/NS`` (and the extra nodes in that namespace too); a fleet starts every robot's
+graph in its namespace, each node with its robot's generated ``params.<robot>.yaml``, plus
+the ``fleet_clock`` (:mod:`esdi_ros.nodes.fleet_clock`), which then owns /clock and the
+readiness handshake; node keys are 'a05/plant'.  ``only``: start just those nodes (the rest
+run elsewhere over DDS; without a plant here, the nodes end themselves at t_N, see
+:data:`END_ENV`); ``peers``: ``ROS_STATIC_PEERS``.
+
+End: when the plant (every plant of a fleet) reports ``finished`` with 0 the run is complete; the plant's own
 process and those of nodes with ``ends_itself=True`` get ``finish_timeout`` s to exit on
 their own, then every process still running gets SIGINT, after ``grace`` s SIGTERM,
 after 2 s more SIGKILL -- first the processes without a ``stop_last`` node (each node
@@ -49,7 +57,7 @@ Ctrl-C / SIGTERM, the same stop sequence runs at once; if the launcher itself is
 each process gets SIGTERM from the kernel (PR_SET_PDEATHSIG).  When every process has
 ended, killed or not, the Fast DDS shared-memory files (``/dev/shm/fastrtps_*``) that any
 of them owned and left are removed unless another process still uses them (see
-:func:`owned_shm`; :func:`kill_and_clean` does the same for one process).  The SIGINT and
+:func:`owned_shm`; :func:`kill_and_clean` does the same for processes a caller kills).  The SIGINT and
 SIGTERM handlers are installed whatever the launcher inherited (SIGINT ignored: a
 background job of a shell without job control).  The result names the node that failed
 (from its ``error`` event; a composed process that died without one is named with its
@@ -240,7 +248,11 @@ def discovery_range(value=None, env=None) -> str:
 # hundred runs of the test suite): the file then stays, though no one uses it.  So the
 # launcher, when all its processes have ended, removes every file its processes owned
 # (they held the _el open) that still exists and that no live process maps or has open --
-# what ``fastdds shm clean`` does, restricted to the run's own files.
+# what ``fastdds shm clean`` does, restricted to the run's own files.  Like that tool, it
+# races with a participant that opens the same shared port between the look at /proc and
+# the unlink (microseconds); that participant then listens on a port file no one else finds
+# until Fast DDS's own health check recreates it.  Processes of other users, whose maps
+# cannot be read, count as not using the files.
 
 def shm_files(pid: int) -> set:
     """/dev/shm/fastrtps_* lock files (``_el``) that process ``pid`` holds open: the
@@ -365,10 +377,10 @@ CONTAINER = 'esdi_ros.nodes.container'
 #: a line (:mod:`esdi_ros.nodes.status`); its path reaches the nodes in this variable
 STATUS_FILE, STATUS_ENV = 'status.jsonl', 'ESDI_STATUS_FILE'
 #: ``--only`` without the plant: the local nodes end themselves once their /clock reaches
-#: t_N, and fail when no /clock arrives within the plant's start_timeout
-#: (:mod:`esdi_ros.nodes.runtime`): '<t_N ns>:<timeout s>'
-END_ENV = 'ESDI_END_AT'
-COMPOSE_MODES = ('separate', 'single')
+#: t_N (:data:`esdi_ros.nodes.status.END_ENV`, whose comment says how they fail; the status
+#: module imports no rclpy)
+from .nodes.status import END_ENV  # noqa: E402
+COMPOSE_MODES = ('separate', 'single', 'robot')
 
 
 def composable(spec: NodeSpec) -> bool:
@@ -626,6 +638,9 @@ class Graph:
         else:                           # one robot: the extra nodes in its namespace (two runs on one
             ns = fl.namespaces[0]       # domain then have /r1/recorder and /r2/recorder)
             sc = fl.first
+            if sc.node(plant).get('clock_source', 'own') != 'own':      # one robot: its plant is the clock
+                sc = sc.with_values(plant, clock_source='own')
+                fl = Fleet(fl.graph, {ns: sc}, fl.source, fl.fleet)
             self.extra = [dataclasses.replace(x, namespace=ns) for x in self.extra]
             waits = tuple(n for n in sc.nodes if n != plant) + tuple(x.name for x in self.extra if x.wait)
             if 'wait_for' in sc.node(plant):
@@ -634,7 +649,6 @@ class Graph:
         self.compose = 'separate' if compose is None else str(compose)
         self.domain_id = choose_domain_id(domain_id)
         self.discovery = discovery_range(discovery)
-        self.run_dir = Path(run_dir) if run_dir else new_run_dir()
         self.stream = stream or sys.stderr
         self.progress = self.stream.isatty() if progress is None else progress
         self.grace, self.finish_timeout = grace, finish_timeout
@@ -647,8 +661,11 @@ class Graph:
         by_key = {s.key: s for s in self.specs}
         self.only = parse_only(only, [s.key for s in self.specs], [x.key for x in self.extra])
         self.peers = check_peers(peers)
-        if self.only is not None and self.fleet_clock is not None and not any(p in self.only for p in self.plants):
-            self.only.discard(self.fleet_clock.key)        # the fleet clock runs with the plants
+        if self.only is not None and self.fleet_clock is not None and self.plants[0] not in self.only:
+            self.only.discard(self.fleet_clock.key)        # the fleet clock runs with the first robot's plant
+        if self.only is not None and not self.only - {x.key for x in self.extra}:
+            raise ParameterError(f'--only {only!r}: no node of the graph to start here (nodes: '
+                                 f'{", ".join(s.key for s in self.specs if s.key not in {x.key for x in self.extra})})')
         if self.only is not None:       # a part of the graph (the rest runs elsewhere, over DDS)
             groups = [g for g in (tuple(n for n in grp if n in self.only) for grp in groups) if g]
             self.specs = [s for s in self.specs if s.key in self.only]
@@ -660,8 +677,8 @@ class Graph:
                 by_key = {s.key: s for s in self.specs}
         self.processes = [Process('+'.join(g), [by_key[n] for n in g]) for g in groups]
         self.process_of = {n: p.name for p in self.processes for n in p.nodes}
-        self.plant_process = self.process_of[self.plant] if self.plant else None
         self.plant_processes = {self.process_of[p] for p in self.plants}
+        self.run_dir = Path(run_dir) if run_dir else new_run_dir()       # after every check
         self.procs: dict = {}                               # process name -> Popen
         self.logs: dict = {}                                # node name -> its process's log
         self.shm: dict = {}
@@ -703,7 +720,8 @@ class Graph:
         if self.only is not None and not self.plants:
             sc = self.scenario
             from .core.recording import step_stamp_ns
-            env[END_ENV] = f'{step_stamp_ns(sc.steps, sc.h)}:{sc.node(sc.plant_node)["start_timeout"]!r}'
+            p = sc.node(sc.plant_node)
+            env[END_ENV] = f'{step_stamp_ns(sc.steps, sc.h)}:{p["start_timeout"]!r}:{p["step_timeout"]!r}'
         return env
 
     def write_files(self) -> dict:
@@ -770,8 +788,9 @@ class Graph:
     def _plants_done(self):
         """(None, None) while a plant runs and none failed; else (its key, exit code): the
         first plant that failed, or (the last plant, 0) once every plant is done."""
-        if not self.plants:             # --only without a plant: done when every local process ended
-            return ('', 0) if all(p.poll() is not None for p in self.procs.values()) else (None, None)
+        if not self.plants:             # --only without a plant: done when every local process ended well
+            codes = [p.poll() for p in self.procs.values()]
+            return ('', 0) if all(c == 0 for c in codes) else (None, None)
         rcs = {p: self._plant_done(p) for p in self.plants}
         failed = [(p, rc) for p, rc in rcs.items() if rc not in (None, 0)]
         if failed:
@@ -863,6 +882,7 @@ class Graph:
         name = erred[0] if erred else node or (members[0] if len(members) == 1 else None)
         how = (f'was killed by {_signal_name(rc)}' if rc is not None and rc < 0 else f'exited with code {rc}')
         when = 'while the graph was stopping' if after_end else \
+            'on this host (the plant runs elsewhere)' if not self.plants else \
             f'at step {self.step[0]} of {self.scenario.steps}' if self.step[0] else 'before step 0'
         err = self.status.errors.get(name, '') if name else ''
         where = f" (in process '{process}' with {', '.join(n for n in members if n != name)})" \

@@ -113,3 +113,45 @@ def test_only_names_unknown_nodes_in_one_line():
     r = subprocess.run([*ESDI, 'run', str(FIG4), '--peers', 'no such host!'], capture_output=True, text=True,
                        timeout=60)
     assert r.returncode == 2 and "--peers 'no such host!': expected an IP address or a host name" in r.stderr
+    r = subprocess.run([*ESDI, 'run', str(CONFIG / 'fleet_fig4.yaml'), '--only', 'fleet_clock'], capture_output=True,
+                       text=True, timeout=60)
+    assert r.returncode == 2 and "--only 'fleet_clock': no node of the graph to start here" in r.stderr, r.stderr
+
+
+def test_the_half_without_the_plant_fails_when_the_plant_stops(tmp_path):
+    """Both halves on this host; the plant's half is killed mid-run (its nodes die with its
+    launcher): the other half's /clock stops, and it fails within step_timeout + 5 s naming
+    the cause, instead of waiting for t_N forever."""
+    import signal
+    import time
+    domain = os.environ['ROS_DOMAIN_ID']
+    common = [*ESDI, 'run', str(FIG4), '--no-progress', '--domain-id', domain, '--compose', 'single',
+              '--set', 'plant.step_timeout=2.0']
+    b = subprocess.Popen([*common, '--only', 'highpass,controller'], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                         text=True)
+    a = subprocess.Popen([*common, '--only', 'plant,sensor', '--run-dir', str(tmp_path / 'a')],
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        deadline = time.monotonic() + 90
+        while time.monotonic() < deadline and '"progress"' not in _read(tmp_path / 'a' / 'status.jsonl'):
+            time.sleep(0.2)
+        a.send_signal(signal.SIGKILL)
+        a.wait(30)
+        t0 = time.monotonic()
+        out, err = b.communicate(timeout=60)
+        waited = time.monotonic() - t0
+    finally:
+        for p in (a, b):
+            if p.poll() is None:
+                p.kill()
+                p.wait(30)
+    assert b.returncode == 1, err
+    assert '/clock stopped at t = ' in err and "the plant's host stopped or is no longer reached" in err, err
+    assert waited < 30, waited
+
+
+def _read(path) -> str:
+    try:
+        return path.read_text()
+    except OSError:
+        return ''

@@ -13,10 +13,17 @@ def add_scenario_arguments(p: argparse.ArgumentParser, duration: bool = True):
 
 
 def load_scenario(args):
-    """The scenario of ``args`` with --set and --duration applied."""
-    from ..core import scenario
+    """The scenario of ``args`` with --set and --duration applied: one robot's (sections
+    resolved as :mod:`esdi_ros.core.fleet` resolves them, ``/**/plant`` included; a fleet
+    of several robots is an error naming the commands that take fleets)."""
+    from ..core import fleet
+    from ..core.errors import ScenarioError
     sets = list(args.sets)
-    sc = scenario.load(args.scenario, sets)
+    fl = fleet.load(args.scenario, sets, getattr(args, 'namespace', None))
+    if len(fl) > 1 or fl.fleet:
+        raise ScenarioError(f'{args.scenario}: esdi.robots: a fleet file; this takes the scenario of one robot '
+                            '(esdi run, esdi simulate, esdi check and esdi plot take fleets)')
+    sc = fl.first
     if getattr(args, 'duration', None) is not None:
         sc = sc.with_overrides(sets + [f'{sc.plant_node}.duration={args.duration!r}'])
     return sc

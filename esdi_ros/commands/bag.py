@@ -91,10 +91,13 @@ def run(args) -> int:
         runs = {args.namespace: (recording.read_run(args.a, args.namespace), recording.read_run(args.b, args.namespace))}
     else:
         fa, fb = recording.read_fleet(args.a), recording.read_fleet(args.b)
-        if list(fa) != list(fb):
+        if len(fa) == 1 and len(fb) == 1:           # one robot each, whatever their namespaces
+            runs = {next(iter(fa)): (next(iter(fa.values())), next(iter(fb.values())))}
+        elif set(fa) != set(fb):
             raise recording.BagError(f'{args.a} and {args.b} hold different robots ({", ".join(fa) or "/"} and '
                                      f'{", ".join(fb) or "/"}): compare one with --namespace')
-        runs = {ns: (fa[ns], fb[ns]) for ns in fa}
+        else:
+            runs = {ns: (fa[ns], fb[ns]) for ns in fa}
     results = {ns: checks.compare_runs(a, b, args.tolerance) for ns, (a, b) in runs.items()}
     if args.json:
         print(json.dumps(results[next(iter(results))] if len(results) == 1 else
@@ -185,17 +188,21 @@ def report_recording(path, grid: int = 120, text: bool = True) -> tuple:
     import pathlib
 
     from ..core import checks, recording
+    from ..core.errors import EsdiError
     from .. import figures
     from . import check
     png = pathlib.Path(str(pathlib.Path(path)).rstrip('/') + '.png')
     runs = recording.read_fleet(path)
     if recording.is_fleet(runs):                # a fleet's bag: a check per robot, one map
         reports = checks.check_fleet(runs, expect='any')
-        plot = figures.plot_fleet(runs, png, grid=grid, reports=reports)
+        try:
+            plot = figures.plot_fleet(runs, png, grid=grid, reports=reports)
+        except EsdiError as err:            # a fleet of a graph without a map (classical_es)
+            plot = f'none ({err})'
         if text:
             print(checks.fleet_summary(reports))
             print(f'  plot             {plot}')
-        whole = all(r['checks']['messages'] for r in reports.values())
+        whole = all(r.get('checks', {}).get('messages', False) for r in reports.values())
         return (0 if whole else 1), {'robots': reports, 'plot': plot}
     run = next(iter(runs.values()))
     report = checks.check_run(run, expect='any')

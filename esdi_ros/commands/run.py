@@ -25,8 +25,9 @@ def add_arguments(p):
                    help='ROS_AUTOMATIC_DISCOVERY_RANGE (default: $ROS_AUTOMATIC_DISCOVERY_RANGE if set, else LOCALHOST)')
     p.add_argument('--compose', default=None, metavar='MODE',
                    help="which nodes share a process: 'separate' (default: one process per node), 'single' (every "
-                   "node of the graph, the recorder included, in one process on one executor) or groups such as "
-                   "'plant+sensor,highpass+controller' (nodes not named run alone)")
+                   "node of the graph, the recorder included, in one process on one executor), 'robot' (a fleet: one "
+                   "process per robot) or groups such as 'plant+sensor,highpass+controller' (per robot; nodes not "
+                   "named run alone)")
     p.add_argument('--run-dir', default=None, metavar='DIR',
                    help='directory for the parameter file and the node logs (default: a new esdi-run-* directory under '
                    '$ROS_LOG_DIR if set, else in the temporary directory)')
@@ -96,12 +97,14 @@ def run(args, extra=()) -> int:
             rec.params = {**(rec.params or {}), 'topics': [*(rec.params or {}).get('topics', default),
                                                            *field_map.TOPICS, *visual.topics_of(sc)]}
         extra = [*extra, rec]
+    if args.only is not None and args.bag:
+        plants = {launch.NodeSpec(sc.plant_node, namespace=ns).key for ns in fl.robots}
+        if not plants & {n.strip().strip('/') for n in args.only.split(',')}:
+            raise ParameterError(f"--bag with --only {args.only}: record on the plant's host (the plant waits for "
+                                 'the recorder there before step 0)')
     g = launch.Graph(fl, extra, run_dir=args.run_dir, domain_id=args.domain_id, discovery=args.discovery_range,
                      progress=False if args.no_progress else None, compose=args.compose, only=args.only,
                      peers=args.peers)
-    if g.only is not None and not g.plants and args.bag:
-        raise ParameterError(f"--bag with --only {args.only}: record on the plant's host (the plant waits for "
-                             'the recorder there before step 0)')
     elsewhere = [s.key for s in launch.node_specs(g.fleet, []) if g.only is not None and s.key not in g.only]
     procs = ', '.join(f'[{p.name}]' if p.composed else p.name for p in g.processes)
     robots = '' if fl.namespaces == ('',) else \
@@ -127,6 +130,11 @@ def run(args, extra=()) -> int:
         return 1
     s = res.summary
     if s is None:                       # --only without the plant: its host reports the run
+        if args.json:
+            print(json.dumps({'scenario': sc.source, 'run_dir': str(res.run_dir), 'domain_id': res.domain_id,
+                              'nodes': [n for p in g.processes for n in p.nodes], 'elsewhere': elsewhere,
+                              't_end': sc.duration}, indent=2))
+            return 0
         print(f"{sc.source}: {', '.join(p.name for p in g.processes)} ran to t = {sc.duration:g} s with the plant "
               f"elsewhere ({', '.join(elsewhere)} not started here)")
         return 0
@@ -147,9 +155,9 @@ def run(args, extra=()) -> int:
           f"in {s['wall_s']:.2f} s ({s['steps_per_s']:.0f} steps/s, {s['real_time_factor']:.3g}x real time)"
           + (f', {len(fl)} robots ({len(fl) * s["steps"] / s["wall_s"]:.0f} robot-steps/s)' if len(fl) > 1 else ''))
     if named:
-        width = max(len(ns) for ns in fl.namespaces)
-        for ns in fl.namespaces:
-            print(f"  /{ns:<{width}}  final state  {res.summaries[ns]['final_text']}")
+        width = max(len(ns) for ns in res.summaries)
+        for ns, rs in res.summaries.items():        # the robots whose plants ran here (--only)
+            print(f"  /{ns:<{width}}  final state  {rs['final_text']}")
     else:
         print(f"  final state      {s['final_text']}")
     if s['mode'] == 'realtime':

@@ -19,7 +19,11 @@ Resolution, per node ``/<ns>/<name>``: the ``/**`` values it declares, then the 
 that match it in the order of the file, a later one overriding an earlier one (as rcl
 applies several matching sections): ``/**/<name>`` and ``/<ns>/<name>`` -- and, for one
 robot started with ``esdi run --namespace NS``, also the plain ``<name>`` (the file
-describes the graph, the namespace is where it runs).  A later section that sets another
+describes the graph, the namespace is where it runs).  One difference from rcl: ``/**``
+is always below a node's own sections, wherever it stands in the file (rcl would let a
+``/**`` placed after ``/a05/controller`` win); the nodes get the generated files of the
+validated values, so a run never sees the difference -- only the same file handed to
+``ros2 run`` by hand would.  A later section that sets another
 ``field.type`` / ``manifold.type`` drops the earlier sections' keys of that field or
 manifold.  Every robot's values are then validated as one scenario
 (:mod:`esdi_ros.core.scenario`), and the fleet as a whole: every robot has at least one

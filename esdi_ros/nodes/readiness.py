@@ -73,7 +73,7 @@ class ReadyReporter:
         self._exclude = (self._pub.topic_name,)
         self._last = None
         self._sent = 0
-        self._timer, self._slow = None, False
+        self._slow = False
         self._timer = node.create_timer(period, self.report, clock=steady_clock())
         self.report()
 
@@ -128,7 +128,6 @@ class ReadinessMonitor:
         spaces = sorted({fqn.rsplit('/', 1)[0] for fqn in self.wanted} | {ns})
         self._subs = [node.create_subscription(DiagnosticStatus, f'{s}/{READY_TOPIC}', self._on_report, ready_qos())
                       for s in spaces]
-        self._sub = next(s for s in self._subs if s.topic_name == f'{ns}/{READY_TOPIC}')
         self._own_topics = tuple(s.topic_name for s in self._subs)
 
     @guarded

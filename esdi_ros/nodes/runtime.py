@@ -41,10 +41,7 @@ __all__ = ['EsdiNode', 'main', 'make_executor', 'spin', 'init_stoppable', 'stopp
 #: gets every sample; Fast DDS acknowledges within ~0.06 s with esdi run's 50 ms
 #: heartbeats).  The launcher escalates to SIGTERM after 5 s.
 STOP_ACK_TIMEOUT = 2.0
-#: set by ``esdi run --only`` on a host without the plant ('<t_N ns>:<start timeout s>'): a
-#: node on /clock ends itself once its clock reads t_N, and fails when no /clock after t_0
-#: arrives within the timeout (the plant's host is not reached)
-END_ENV = 'ESDI_END_AT'
+END_ENV = status.END_ENV
 
 
 class EsdiNode(Node):
@@ -74,19 +71,26 @@ class EsdiNode(Node):
         end = os.environ.get(END_ENV)
         if end and self.get_parameter('use_sim_time').value:
             from .callbacks import steady_clock
-            self._end_ns, timeout = (int(end.split(':')[0]), float(end.split(':')[1]))
+            parts = end.split(':')
+            self._end_ns, timeout, self._end_stall = int(parts[0]), float(parts[1]), float(parts[2]) + 5.0
             self._end_deadline = time.monotonic() + timeout + 5.0
+            self._end_seen = (0, time.monotonic())          # (clock ns, when it last moved)
             self._end_timer = self.create_timer(0.1, self._check_end, clock=steady_clock())
 
     def _check_end(self):
         """``--only`` without the plant (:data:`END_ENV`): end at t_N; fail without /clock."""
-        now = self.get_clock().now().nanoseconds
+        now, wall = self.get_clock().now().nanoseconds, time.monotonic()
+        if now != self._end_seen[0]:
+            self._end_seen = (now, wall)
         if now >= self._end_ns:
             self.finish(0)
-        elif now == 0 and time.monotonic() > self._end_deadline:
+        elif now == 0 and wall > self._end_deadline:
             self.fail('no /clock from the plant: it runs on another host? check that it was started with the '
                       'same --domain-id and --discovery-range (SUBNET across hosts) and that this host reaches it '
                       '(multicast, or --peers ADDR)')
+        elif now > 0 and wall - self._end_seen[1] > self._end_stall:
+            self.fail(f'/clock stopped at t = {now * 1e-9:.6g} s for {self._end_stall:g} s before the end '
+                      f'(t = {self._end_ns * 1e-9:.6g} s): the plant\'s host stopped or is no longer reached')
 
     def build(self, values: dict):
         raise NotImplementedError

@@ -21,6 +21,11 @@ import json
 import os
 
 ENV = 'ESDI_STATUS_FILE'
+#: set by ``esdi run --only`` on a host without the plant, '<t_N ns>:<start timeout s>:<step
+#: timeout s>': a node on /clock ends itself once its clock reads t_N, and fails when no
+#: /clock after t_0 arrives within the start timeout + 5 s, or its clock stops for the step
+#: timeout + 5 s (the plant's host is not reached, or has stopped)
+END_ENV = 'ESDI_END_AT'
 
 
 def emit(event: str, node: str, **fields) -> bool:

@@ -42,8 +42,8 @@ Start
     have arrived (in either order).  The fleet clock publishes t_(k+1) when every robot's
     input of sample k has arrived, so no robot's step k+1 starts before every robot has
     finished step k: one simulated time for the fleet.  Without /clock t_0 it fails after
-    ``start_timeout`` + 10 s (the fleet clock's own timeout, which names what is missing,
-    comes first).
+    ``start_timeout`` + 10 s, and a step that waits fails after ``step_timeout`` + 10 s (the
+    fleet clock's own timeouts, whose errors name what is missing, come first).
 
 At the end it publishes /clock = t_N (own clock), waits until its messages are acknowledged, prints
 one line ``<name>: summary {json}`` on stdout (steps, final state, wall time, rates) and
@@ -312,8 +312,8 @@ class SteppingPlant(EsdiNode):
         if self.state == 'waiting' and self.monitor is None:
             # 10 s after the fleet clock's own timeout: its error, which names what is missing, comes first
             if now - self.created > self.start_timeout + 10.0:
-                self.fail(f'no /clock t_0 from the fleet clock after start_timeout = {self.start_timeout:g} s: '
-                          'is the fleet_clock running (and matched)?')
+                self.fail(f'no /clock t_0 from the fleet clock after start_timeout + 10 = '
+                          f'{self.start_timeout + 10:g} s: is the fleet_clock running (and matched)?')
             return
         if self.state == 'waiting':
             problems = self.monitor.problems()
@@ -327,7 +327,8 @@ class SteppingPlant(EsdiNode):
         if self.state != 'running':
             return
         last = self.sent_at if self.mode == 'lockstep' else self.last_force_wall
-        if now - last > self.step_timeout:
+        # a fleet's plant waits 10 s longer than the fleet clock, whose error names the robot behind
+        if now - last > self.step_timeout + (0.0 if self.own_clock else 10.0):
             self.fail(self.stall_message())
             return
         if now - self.last_print >= PROGRESS_PERIOD:
