@@ -11,6 +11,7 @@ message is acknowledged by the recorder's DDS readers and prints ACKED.  With
 ``--drop A B`` it publishes no signal for A <= k < B (a loss upstream).
 """
 import os
+import glob
 import pathlib
 import signal
 import subprocess
@@ -183,12 +184,17 @@ def test_write_error_is_one_line_and_the_bag_stays_readable(tmp_path):
     def limit():
         resource.setrlimit(resource.RLIMIT_FSIZE, (150_000, 150_000))
     path = tmp_path / 'b'
+    before = set(glob.glob('/dev/shm/fastrtps_*'))
     rec = recorder(path, 'chunk_size:=8192', preexec_fn=limit)
     pub = publisher(100000, 2000)
     try:
         code = rec.wait(timeout=60)
     finally:
         kill(pub)
+        # the file-size limit also stops Fast DDS from sizing the recorder's 0.5 MB segment: it
+        # leaves a 1-byte /dev/shm/fastrtps_<id> that no lock file names; remove it once unused
+        from esdi_ros import launch
+        launch.remove_stale_shm(set(glob.glob('/dev/shm/fastrtps_*')) - before)
     err = rec.stderr.read()
     assert code == 1
     lines = [line for line in err.splitlines() if 'recorder: error:' in line]
