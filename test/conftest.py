@@ -16,9 +16,11 @@ fails if a process of its own is still running; a segment, port file or port mut
 its processes owned that is still in /dev/shm with no live process using it (a process
 that was SIGKILLed and not cleaned up: ``esdi_ros.launch.kill_and_clean``) is reported
 with its owner's command, removed, and fails the session (``ESDI_LEAKS_FATAL=0``: reported
-only).
+only); so does any other Fast DDS file that appeared during the session and that no live
+process uses (one no lock file names: a segment whose creation failed).
 Segments of other sessions and of processes still alive are not looked at.
 """
+import glob
 import os
 import pathlib
 import shutil
@@ -58,6 +60,10 @@ class SessionWatch(threading.Thread):
         self.period, self.halt = period, threading.Event()
         self.token = f'{SESSION_ENV}={os.environ[SESSION_ENV]}'.encode()
         self.ours, self.others, self.locks = {}, set(), {}
+        #: the Fast DDS files there before the session: any other one left at the end that no live
+        #: process uses is the session's, also one no lock file names (a segment whose creation
+        #: failed, e.g. under RLIMIT_FSIZE, is a 1-byte file without its _el)
+        self.before = set(glob.glob('/dev/shm/fastrtps_*') + glob.glob('/dev/shm/sem.fastrtps_*'))
 
     def run(self):
         while not self.halt.wait(self.period):
@@ -112,6 +118,9 @@ class SessionWatch(threading.Thread):
                 removed = launch.remove_stale_shm(set(leaked))
                 problems += [f'Fast DDS shared memory left behind (now removed): {f} (owner: {cmd[:160]})'
                              for f in removed]
+        new = set(glob.glob('/dev/shm/fastrtps_*') + glob.glob('/dev/shm/sem.fastrtps_*')) - self.before
+        problems += [f'Fast DDS shared memory left behind (now removed): {f} (owner unknown: no lock file names it)'
+                     for f in launch.remove_stale_shm(new)]
         return problems
 
 
