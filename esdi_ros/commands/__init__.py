@@ -37,11 +37,15 @@ def add_namespace_argument(p: argparse.ArgumentParser):
 
 def load_fleet(args):
     """The scenario or fleet of ``args`` (:func:`esdi_ros.core.fleet.load`) with --set,
-    --duration and --namespace applied."""
-    from ..core import fleet
-    sets = list(args.sets)
-    fl = fleet.load(args.scenario, sets, getattr(args, 'namespace', None))
-    extra = [f'/**/{fl.first.plant_node}.{k}={v!r}' for k, v in (('duration', getattr(args, 'duration', None)),
-                                                                 ('mode', getattr(args, 'mode', None)))
-             if v is not None]
-    return fleet.load(args.scenario, sets + extra, getattr(args, 'namespace', None)) if extra else fl
+    --duration and --namespace applied (the file read and validated once)."""
+    import os
+
+    from ..core import fleet, graphs, scenario
+    path = os.fspath(args.scenario)
+    doc = scenario.read_document(path)
+    esdi = next((v for k, v in doc.items() if str(k).lstrip('/') == 'esdi'), None) if isinstance(doc, dict) else None
+    params = esdi.get('ros__parameters') if isinstance(esdi, dict) else None
+    plant = graphs.GRAPHS[fleet._graph_of(params if isinstance(params, dict) else {})].plant
+    extra = [f'/**/{plant}.{k}={v!r}' for k, v in (('duration', getattr(args, 'duration', None)),
+                                                   ('mode', getattr(args, 'mode', None))) if v is not None]
+    return fleet.from_fleet_document(doc, path, list(args.sets) + extra, getattr(args, 'namespace', None))
