@@ -75,14 +75,17 @@ class FleetClock(runtime.EsdiNode):
         return self.robots[i] or '/'
 
     # -- start ---------------------------------------------------------------------------------
-    def problems(self) -> list:
-        out = self.monitor.problems()
+    def problems(self, explain: bool = True) -> list:
+        out = self.monitor.problems(explain)
         out += [f"no publisher on {s.topic_name} (robot '{self._robot(i)}')"
                 for i, s in enumerate(self.input_subs) if s.get_publisher_count() < 1]
         return out
 
+    def ready(self) -> bool:
+        return self.monitor.ready() and all(s.get_publisher_count() >= 1 for s in self.input_subs)
+
     def check_ready(self):
-        if self.state == 'waiting' and not self.problems():
+        if self.state == 'waiting' and self.ready():
             self.state = 'running'
             self.get_logger().info(f'fleet of {len(self.robots)} robots matched after '
                                    f'{time.monotonic() - self.created:.2f} s; {self.n} steps of h = {self.h:g} s')
@@ -120,10 +123,10 @@ class FleetClock(runtime.EsdiNode):
     def on_watchdog(self):
         now = time.monotonic()
         if self.state == 'waiting':
-            problems = self.problems()
-            if not problems:
+            if self.ready():
                 self.check_ready()
             elif now - self.created > self.start_timeout:
+                problems = self.problems()
                 more = f' (and {len(problems) - 3} more)' if len(problems) > 3 else ''
                 self.fail(f'the fleet is not up and matched after start_timeout = {self.start_timeout:g} s: '
                           + '; '.join(problems[:3]) + more)

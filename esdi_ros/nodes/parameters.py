@@ -23,7 +23,9 @@ required).
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
+import os
 import re
 import sys
 
@@ -102,6 +104,21 @@ def _section_pattern(section: str):
     return re.compile(f'^{rx}$')
 
 
+def _params_document(path: str):
+    """The parsed --params-file ``path`` (a dict, or {}), read once per process while the
+    file is unchanged: the 65 nodes of a 16-robot fleet in one process read the same 17
+    files (parsing them for every node was a tenth of the start-up).  Callers must not
+    modify it."""
+    st = os.stat(path)
+    return _parse_params_file(path, st.st_mtime_ns, st.st_size)
+
+
+@functools.lru_cache(maxsize=256)
+def _parse_params_file(path: str, mtime_ns: int, size: int):
+    with open(path, encoding='utf-8') as fh:
+        return yaml.safe_load(fh) or {}
+
+
 def _params_sections(node, argv) -> tuple:
     """(keys of the wildcard sections that apply to this node, keys of the sections that
     name it exactly, sections that name a node of its name elsewhere -- meant for it, but
@@ -111,8 +128,7 @@ def _params_sections(node, argv) -> tuple:
     wild, mine, elsewhere, exact = set(), set(inline), [], False
     for path in files:
         try:
-            with open(path, encoding='utf-8') as fh:
-                doc = yaml.safe_load(fh) or {}
+            doc = _params_document(path)
         except (OSError, yaml.YAMLError):
             continue                      # rcl has read it already; nothing to add here
         for section, body in doc.items() if isinstance(doc, dict) else ():
@@ -140,8 +156,7 @@ def _setting_file(node, name: str, argv):
     fqn, found = node.get_fully_qualified_name(), None
     for path in files:
         try:
-            with open(path, encoding='utf-8') as fh:
-                doc = yaml.safe_load(fh) or {}
+            doc = _params_document(path)
         except (OSError, yaml.YAMLError):
             continue
         for section, body in doc.items() if isinstance(doc, dict) else ():

@@ -142,10 +142,20 @@ class ReadinessMonitor:
         own = endpoint_counts(self.node, self._own_topics)
         return {self.node.get_fully_qualified_name(): own, **self.reports}
 
-    def problems(self) -> list:
-        """What is still missing; [] when every endpoint is matched."""
+    def ready(self) -> bool:
+        """Every waited-for node has reported and every endpoint is matched (no graph
+        queries: cheap enough for every report of a 65-node fleet)."""
+        return len(self.reports) == len(self.wanted) and not self.problems(explain=False)
+
+    def problems(self, explain: bool = True) -> list:
+        """What is still missing; [] when every endpoint is matched.  ``explain``: say why
+        a node's report is missing (graph queries: is it discovered, does it publish
+        reports), for error messages only -- with 65 nodes in one process, the queries on
+        every report made the handshake take a minute."""
         missing = [(fqn, w) for fqn, w in self.wanted.items() if fqn not in self.reports]
         out = []
+        if missing and not explain:
+            return [f"no readiness report from node '{w}'" for _, w in missing]
         if missing:
             present = {(ns.rstrip('/') + '/' + n) for n, ns in self.node.get_node_names_and_namespaces()}
             reporters = {i.node_namespace.rstrip('/') + '/' + i.node_name

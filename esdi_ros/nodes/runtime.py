@@ -26,6 +26,7 @@ from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
+from rclpy.task import Future
 
 from ..core.errors import EsdiError
 from . import status
@@ -42,6 +43,27 @@ __all__ = ['EsdiNode', 'main', 'make_executor', 'spin', 'init_stoppable', 'stopp
 #: heartbeats).  The launcher escalates to SIGTERM after 5 s.
 STOP_ACK_TIMEOUT = 2.0
 END_ENV = status.END_ENV
+#: how often (s) :func:`run_nodes` looks for SIGINT / SIGTERM and for nodes that have ended
+#: without :meth:`EsdiNode.wake` (the recorder) while it spins; it does not look after every
+#: callback (``spin_once`` in a Python loop: a sixth of a 65-node process's time went to
+#: that loop and to the executor's per-call context check)
+END_CHECK_PERIOD = 0.05
+
+
+class _Wake:
+    """A future that :func:`run_nodes` spins until: a node that ends, or SIGINT / SIGTERM,
+    completes it (callable from any thread); :meth:`reset` after each return."""
+
+    def __init__(self):
+        self.future = Future()
+
+    def __call__(self):
+        if not self.future.done():
+            self.future.set_result(True)
+
+    def reset(self):
+        if self.future.done():
+            self.future = Future()
 
 
 class EsdiNode(Node):
@@ -98,11 +120,16 @@ class EsdiNode(Node):
     def finish(self, code: int = 0):
         if self.exit_code is None:
             self.exit_code = code
+            self.wake()
 
     def fail(self, message: str, code: int = 1):
         if self.exit_code is None:
             self.error = message
             self.exit_code = code
+            self.wake()
+
+    def wake(self):
+        """Set by :func:`run_nodes`: return from spinning now (this node has ended)."""
 
 
 def make_executor(context=None):
@@ -138,6 +165,9 @@ def init_stoppable(argv) -> threading.Event:
 
     def handler(signum, frame):
         stop.set()
+        wake = getattr(stop, 'wake', None)          # run_nodes: return from spinning now
+        if wake is not None:
+            wake()
     signal.signal(signal.SIGINT, handler)
     signal.signal(signal.SIGTERM, handler)
     return stop
@@ -270,9 +300,13 @@ def run_nodes(classes, args=None, label: str | None = None, namespaces=None) -> 
             executor.add_node(node)
         share_time_source(nodes)
         running = list(nodes)
-        while running and not stop.is_set() and rclpy.ok():
+        wake = _Wake()
+        for node in nodes:
+            node.wake = wake
+        stop.wake = wake
+        while running:
             try:
-                executor.spin_once(timeout_sec=0.25)
+                executor.spin_until_future_complete(wake.future, timeout_sec=END_CHECK_PERIOD)
             except (KeyboardInterrupt, ExternalShutdownException):
                 break
             except Exception as err:             # a bug in a callback: name its node, keep the trace
@@ -282,6 +316,9 @@ def run_nodes(classes, args=None, label: str | None = None, namespaces=None) -> 
                 status.emit('error', name, message=f'{type(err).__name__}: {err}')
                 status.emit('finished', name, code=1)
                 code = 1
+                break
+            wake.reset()
+            if stop.is_set() or not rclpy.ok():
                 break
             for node in [n for n in running if n.exit_code is not None]:
                 running.remove(node)

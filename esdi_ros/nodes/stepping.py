@@ -200,7 +200,7 @@ class SteppingPlant(EsdiNode):
 
     # -- start ---------------------------------------------------------------------------
     def check_ready(self):
-        if self.state == 'waiting' and not self.monitor.problems():
+        if self.state == 'waiting' and self.monitor.ready():
             self.start()
 
     def start(self):
@@ -316,10 +316,10 @@ class SteppingPlant(EsdiNode):
                           f'{self.start_timeout + 10:g} s: is the fleet_clock running (and matched)?')
             return
         if self.state == 'waiting':
-            problems = self.monitor.problems()
-            if not problems:
+            if self.monitor.ready():
                 self.start()
             elif now - self.created > self.start_timeout:
+                problems = self.monitor.problems()
                 more = f' (and {len(problems) - 3} more)' if len(problems) > 3 else ''
                 self.fail(f'the graph is not up and matched after start_timeout = {self.start_timeout:g} s: '
                           + '; '.join(problems[:3]) + more)
