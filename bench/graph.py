@@ -29,8 +29,8 @@
    200 Hz), the largest tick lag, and the force age in samples (mean and max; from the
    plant's summary).
 
-Every process uses the nodes' executor (EventsExecutor, only ``spin_once``;
-ESDI_EXECUTOR=single: SingleThreadedExecutor) and QoS (reliable, volatile, keep last
+Every process uses the nodes' executor (EventsExecutor, ``spin_until_future_complete``
+with a timeout; ESDI_EXECUTOR=single: SingleThreadedExecutor) and QoS (reliable, volatile, keep last
 10000), the domain $ROS_DOMAIN_ID if set (else one free domain for the whole run) and
 esdi run's Fast DDS profile (50 ms heartbeats).  Rates count from step 0 to the last
 step (start-up excluded).  Tiny run: ``--steps 200 --repeat 1 --realtime 1``.
@@ -75,12 +75,16 @@ def data_qos():
 
 
 def spin_until(ex, done, stop: threading.Event, timeout: float = math.inf) -> bool:
-    """spin_once until done() (True), a stop signal or ``timeout`` s (False)."""
+    """Spin until done() (True), a stop signal or ``timeout`` s (False), looking every
+    0.05 s, as the nodes spin (esdi_ros.nodes.runtime.run_nodes: spin_until_future_complete
+    with a timeout, not spin_once in a Python loop)."""
+    from rclpy.task import Future
+    never = Future()
     deadline = time.monotonic() + timeout
     while not done():
         if stop.is_set() or time.monotonic() > deadline:
             return False
-        ex.spin_once(timeout_sec=0.05)
+        ex.spin_until_future_complete(never, timeout_sec=0.05)
     return True
 
 

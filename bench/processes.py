@@ -36,7 +36,8 @@ def stop_all(procs, grace: float = 10.0):
 
 def make_executor():
     """EventsExecutor (SingleThreadedExecutor with ESDI_EXECUTOR=single), as the nodes.
-    Only spin_once is used: EventsExecutor.spin() does not run timers in this rclpy."""
+    Spun with spin_until_future_complete (timeout) or spin_once: EventsExecutor.spin() does
+    not run timers in this rclpy."""
     if os.environ.get('ESDI_EXECUTOR', 'events') == 'single':
         from rclpy.executors import SingleThreadedExecutor
         return SingleThreadedExecutor()

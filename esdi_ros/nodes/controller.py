@@ -74,7 +74,7 @@ class Controller(runtime.EsdiNode):
     @guarded
     def on_position(self, data: bytes):
         t_ns, x, y, _ = read_stamped(data)
-        if self.marker_due.due(t_ns):
+        if self.marker_due.due(t_ns) and self.marker_pub.get_subscription_count() > 0:   # lazy (nodes/visual.py)
             self.markers.append((t_ns, np.array((x, y))))
         self.pairs.stamp((t_ns, self.law.sample_terms(sample_index(t_ns, self.h), self.h)))
 

@@ -73,7 +73,7 @@ class Plant(SteppingPlant):
             self.clock_pub.publish(clock(ns))
         self.vel_pub.publish(stamped(ns, v[0], v[1]))
         if self.path.enabled:
-            msg = self.path.add(ns, q[0], q[1])
+            msg = self.path.add(ns, q[0], q[1], self.path_pub.get_subscription_count)
             if msg is not None:
                 self.path_pub.publish(msg)
 

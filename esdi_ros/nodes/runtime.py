@@ -134,8 +134,9 @@ class EsdiNode(Node):
 
 def make_executor(context=None):
     """rclpy's EventsExecutor (about 3x the lockstep rate of the SingleThreadedExecutor on
-    the 4-process ring here, bench/graph.py) unless ESDI_EXECUTOR=single.  Only its
-    ``spin_once`` is used: its ``spin()`` does not run timers in this rclpy (7.1)."""
+    the 4-process ring here, bench/graph.py) unless ESDI_EXECUTOR=single.  Spun with
+    ``spin_until_future_complete`` (:func:`run_nodes`) or ``spin_once``: its ``spin()``
+    does not run timers in this rclpy (7.1)."""
     if os.environ.get('ESDI_EXECUTOR', 'events') == 'single':
         return SingleThreadedExecutor(context=context)
     from rclpy.experimental import EventsExecutor

@@ -2,8 +2,11 @@
 plant) and the dither curve as a visualization_msgs/Marker (the controller).
 
 Both are throttled in simulated time (:class:`Throttle`) and built as rclpy message
-objects only when they are due, so the lockstep chain, which sends CDR bytes
-(:mod:`esdi_ros.core.cdr`), pays for them only once per period.
+objects only when they are due and something subscribes to them (a lazy publisher, as
+image_transport's: a viewer that subscribes gets the next one), so the lockstep chain,
+which sends CDR bytes (:mod:`esdi_ros.core.cdr`), pays for them at most once per period
+(building and converting them cost a sixth of a composed graph's time when every due
+one was published).
 """
 from __future__ import annotations
 
@@ -62,14 +65,15 @@ class PathBuffer:
     def enabled(self) -> bool:
         return self.pose_due.enabled
 
-    def add(self, t_ns: int, x: float, y: float):
-        """Keep q_k = (x, y) at t_ns if a pose is due; return the Path to publish, or None."""
+    def add(self, t_ns: int, x: float, y: float, wanted=lambda: True):
+        """Keep q_k = (x, y) at t_ns if a pose is due; return the Path to publish, or None
+        (also when it is due but ``wanted()`` is false: nobody subscribes)."""
         if not self.pose_due.due(t_ns):
             return None
         header = Header(stamp=stamp_msg(t_ns), frame_id=FRAME_ID)
         self.poses.append(PoseStamped(header=header, pose=Pose(position=Point(x=float(x), y=float(y), z=0.0),
                                                                orientation=Quaternion(w=1.0))))
-        if not self.publish_due.due(t_ns):
+        if not self.publish_due.due(t_ns) or not wanted():
             return None
         return Path(header=header, poses=list(self.poses))
 
