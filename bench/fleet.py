@@ -8,10 +8,10 @@ two tables.
    in lockstep on one simulated time (fleet_clock), three ways:
 
    - ``separate``: one process per node (4 per robot; only up to ``--separate-max`` = 4
-     robots by default: 16 robots, 65 processes on this 2-core machine, had not finished the
-     readiness handshake after 300 s, load average 42 -- 65 Fast DDS participants
-     discovering each other and 65 interpreters polling their matched counts; 64 robots
-     would be 257 interpreters of ~75 MB);
+     robots by default: 16 robots, 65 processes on this 2-core machine, had not finished
+     discovery and the readiness handshake after 300 s (load average up to 118, 2026-12-16:
+     65 Fast DDS participants discovering each other); 64 robots would be 257 interpreters
+     of ~300 MB; a row that fails prints ``failed: <reason>``);
    - ``robot``: one process per robot (``--compose robot``);
    - ``single``: every node of the fleet in one process (``--compose single``).
 
@@ -108,10 +108,14 @@ def fleet_table(args):
                 print(f"  {n:>6}  {mode:<9} skipped: {4 * n} processes (> --separate-max {args.separate_max} robots)")
                 continue
             rates, mems = [], []
-            for _ in range(args.repeat):
-                r, m = run_fleet(fl, mode)
-                rates.append(r)
-                mems.append(m)
+            try:
+                for _ in range(args.repeat):
+                    r, m = run_fleet(fl, mode)
+                    rates.append(r)
+                    mems.append(m)
+            except launch.NodeFailure as err:        # a row that cannot run here says why
+                print(f"  {n:>6}  {mode:<9} failed: {str(err).splitlines()[0]}")
+                continue
             rate, mem = statistics.median(rates), statistics.median(mems)
             result[(n, mode)] = rate
             print(f'  {n:>6}  {mode:<9} {rate:>14.0f} {rate / n:>9.0f} {mem:>13.1f}')

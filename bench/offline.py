@@ -18,7 +18,10 @@ Measured side by side in one run on the Fig. 4 scenario (config/fig4_disk_a1.yam
 2. a batch (a grid of initial positions on [-10, 10]^2, the basin-map use case):
    ``simulate.run_batch`` over every CPU, and ``bare kernel``: the same step kernels in a
    minimal compiled loop that stores nothing (no orbit sums, no buffers), run on the same
-   threads and chunks, in trajectory-steps per second;
+   threads and chunks, in trajectory-steps per second; and ``the field alone``: psi
+   evaluated at independent points (``compiled.psi_points``) on the same threads, the
+   ceiling of any batch, which evaluates psi once per trajectory-step (for Fig. 4 libm's
+   cos, cos and exp: measured 41, 41 and 14 ns per call in C here on 2026-12-16);
 
 3. Dask sweeps (``esdi_ros.sweeps.run_batch_dask``) of the same size on a LocalCluster of 1
    and of 2 worker processes of one thread each (cluster start excluded), beside the local
@@ -125,6 +128,24 @@ def run_bare(kernel, problem, threads):
     return time.perf_counter() - t0
 
 
+def run_field_alone(problem, threads, points: int = 2_000_000) -> float:
+    """psi evaluations per second of the batch's field alone (``compiled.psi_points``: one
+    psi per point, the points independent of each other, nothing else), on the batch's
+    threads: every trajectory-step evaluates psi once, so the batch cannot go faster than
+    this (for Fig. 4: cos, cos, exp of libm and a few flops)."""
+    kind, p = problem.field
+    rng = np.random.default_rng(0)
+    xs = [rng.uniform(-10, 10, (2, points // threads)) for _ in range(threads)]
+    outs = [np.empty(points // threads) for _ in range(threads)]
+    compiled.psi_points(kind, p, xs[0][0, :10].copy(), xs[0][1, :10].copy(), outs[0][:10])   # loaded outside the clock
+    args = [(kind, p, np.ascontiguousarray(x[0]), np.ascontiguousarray(x[1]), o) for x, o in zip(xs, outs)]
+    t0 = time.perf_counter()
+    with ThreadPoolExecutor(threads) as pool:
+        for f in [pool.submit(compiled.psi_points, *a) for a in args]:
+            f.result()
+    return threads * (points // threads) / (time.perf_counter() - t0)
+
+
 def grid(n):
     side = int(round(np.sqrt(n)))
     xs, ys = np.meshgrid(np.linspace(-10, 10, side), np.linspace(-10, 10, side))
@@ -172,6 +193,7 @@ def main(argv=None) -> int:
     kernel = bare_kernel()
     t_bare = min(run_bare(kernel, problem, threads) for _ in range(args.repeat))
     size = problem.size * problem.steps
+    field_alone = max(run_field_alone(problem, threads) for _ in range(args.repeat))
     report = {
         'scenario': args.scenario, 'h_s': sc.h, 'duration_s': args.duration, 'steps': n,
         'load_average': os.getloadavg(), 'cpus': threads,
@@ -179,7 +201,8 @@ def main(argv=None) -> int:
                        'final_q': [float(x) for x in centres[k]]} for k, v in rows.items()},
         'batch': {'trajectories': problem.size, 'steps': problem.steps, 'threads': threads,
                   'batch_per_s': batch.trajectory_steps_per_s, 'bare_per_s': size / t_bare,
-                  'batch_over_bare': batch.trajectory_steps_per_s / (size / t_bare)},
+                  'batch_over_bare': batch.trajectory_steps_per_s / (size / t_bare),
+                  'field_alone_per_s': field_alone},
     }
     sweep = None
     if not args.no_dask:
@@ -227,6 +250,8 @@ def _print(report, args, n, sc):
     print(f'    run_batch {b["batch_per_s"]:.3g} trajectory-steps/s')
     print(f'    bare kernel {b["bare_per_s"]:.3g} trajectory-steps/s')
     print(f'    run_batch / bare kernel {b["batch_over_bare"]:.3f}')
+    print(f'    the field alone (psi_points) {b["field_alone_per_s"]:.3g} evaluations/s: the ceiling of any batch '
+          f'(one psi per trajectory-step); goal {GOAL_BATCH:.0e} / ceiling {GOAL_BATCH / b["field_alone_per_s"]:.2f}')
     if 'dask' in report:
         d = report['dask']
         print(f'  Dask sweep: {d["trajectories"]} trajectories x {d["steps"]} steps = {d["trajectory_steps"]:.3g} '

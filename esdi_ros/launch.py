@@ -47,8 +47,8 @@ run elsewhere over DDS; without a plant here, the nodes end themselves at t_N, s
 
 End: when the plant (every plant of a fleet) reports ``finished`` with 0 the run is complete; the plant's own
 process and those of nodes with ``ends_itself=True`` get ``finish_timeout`` s to exit on
-their own, then every process still running gets SIGINT, after ``grace`` s SIGTERM,
-after 2 s more SIGKILL -- first the processes without a ``stop_last`` node (each node
+their own, then every process still running gets SIGINT, after ``grace`` s (plus
+:data:`STOP_PER_NODE` s per node of the largest composed process) SIGTERM, after 2 s more SIGKILL -- first the processes without a ``stop_last`` node (each node
 waits until its messages are acknowledged, :func:`esdi_ros.nodes.runtime.wait_acked`),
 then, once they have exited, those with one (the recorder), which so receive every
 message the others sent (inside one process the container keeps that order).  If any
@@ -109,6 +109,14 @@ FASTDDS_PROFILE = '''<?xml version="1.0" encoding="UTF-8" ?>
 '''
 
 
+
+#: s of grace per node of a composed process after SIGINT, beyond ``grace``: destroying its
+#: nodes takes time (a 64-robot fleet in one process, 257 nodes, took 30 s from SIGINT to its
+#: exit here, 2026-12-16)
+STOP_PER_NODE = 0.15
+#: a composed process of more nodes than this is named by its first and last node in
+#: messages (a 64-robot fleet in one process has 257)
+SHOW_NODES = 8
 
 class NodeFailure(EsdiError):
     """A node of the graph failed (the message names it and quotes its error)."""
@@ -885,10 +893,15 @@ class Graph:
             'on this host (the plant runs elsewhere)' if not self.plants else \
             f'at step {self.step[0]} of {self.scenario.steps}' if self.step[0] else 'before step 0'
         err = self.status.errors.get(name, '') if name else ''
-        where = f" (in process '{process}' with {', '.join(n for n in members if n != name)})" \
-            if name and len(members) > 1 else ''
+        label = process if len(members) <= SHOW_NODES else f'{members[0]}+...+{members[-1]}'
+        others = [n for n in members if n != name]
+        listed = ', '.join(others) if len(others) <= SHOW_NODES else \
+            f'{", ".join(others[:2])} and {len(others) - 2} more nodes'
+        where = f" (in process '{label}' with {listed})" if name and len(members) > 1 else ''
         if name is None:
-            text = f"process '{process}' (nodes {', '.join(members)}) {how} {when}"
+            every = ', '.join(members) if len(members) <= SHOW_NODES else \
+                f'{len(members)}: {", ".join(members[:2])}, ..., {members[-1]}'
+            text = f"process '{label}' (nodes {every}) {how} {when}"
             name = members[0]
         else:
             text = f"{self.name_of(name)}{where} {'failed' if err and len(members) > 1 else how} {when}"
@@ -934,7 +947,9 @@ class Graph:
 
     def _stop_round(self, names):
         procs = {n: self.procs[n] for n in names}
-        for sig, wait in ((signal.SIGINT, self.grace), (signal.SIGTERM, 2.0), (signal.SIGKILL, 5.0)):
+        nodes = max((len(n.split('+')) for n in names), default=1)
+        for sig, wait in ((signal.SIGINT, self.grace + STOP_PER_NODE * nodes), (signal.SIGTERM, 2.0),
+                          (signal.SIGKILL, 5.0)):
             alive = {n: p for n, p in procs.items() if p.poll() is None}
             if not alive:
                 break
