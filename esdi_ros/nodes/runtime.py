@@ -40,7 +40,8 @@ __all__ = ['EsdiNode', 'main', 'make_executor', 'spin', 'init_stoppable', 'stopp
 #: acknowledge what its publishers sent, before it exits (esdi run's launcher stops the
 #: graph's nodes first and the recorder only after they have exited, so the recorder
 #: gets every sample; Fast DDS acknowledges within ~0.06 s with esdi run's 50 ms
-#: heartbeats).  The launcher escalates to SIGTERM after 5 s.
+#: heartbeats).  The launcher escalates to SIGTERM after 5 s (plus
+#: ``launch.STOP_PER_NODE`` per node of a composed process).
 STOP_ACK_TIMEOUT = 2.0
 END_ENV = status.END_ENV
 #: how often (s) :func:`run_nodes` looks for SIGINT / SIGTERM and for nodes that have ended
