@@ -79,12 +79,11 @@ def spin_until(ex, done, stop: threading.Event, timeout: float = math.inf) -> bo
     0.05 s, as the nodes spin (esdi_ros.nodes.runtime.run_nodes: spin_until_future_complete
     with a timeout, not spin_once in a Python loop)."""
     from rclpy.task import Future
-    never = Future()
     deadline = time.monotonic() + timeout
     while not done():
         if stop.is_set() or time.monotonic() > deadline:
             return False
-        ex.spin_until_future_complete(never, timeout_sec=0.05)
+        ex.spin_until_future_complete(Future(), timeout_sec=0.05)   # new each time: executors add a callback
     return True
 
 

@@ -929,7 +929,8 @@ class Graph:
         node, then the others (the recorder's), so that these receive everything the
         others sent (each node waits for its messages to be acknowledged before it exits;
         a container stops its own ``stop_last`` nodes after its others).  Each round:
-        SIGINT, SIGTERM after ``grace`` s, SIGKILL 2 s later.  The times go into run.json
+        SIGINT, SIGTERM after ``grace`` s plus :data:`STOP_PER_NODE` s per node of the
+        round's largest process, SIGKILL 2 s later.  The times go into run.json
         (``stop``)."""
         if self._stopping:
             return

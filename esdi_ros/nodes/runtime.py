@@ -45,26 +45,36 @@ __all__ = ['EsdiNode', 'main', 'make_executor', 'spin', 'init_stoppable', 'stopp
 STOP_ACK_TIMEOUT = 2.0
 END_ENV = status.END_ENV
 #: how often (s) :func:`run_nodes` looks for SIGINT / SIGTERM and for nodes that have ended
-#: without :meth:`EsdiNode.wake` (the recorder) while it spins; it does not look after every
+#: without :meth:`EsdiNode.wake` (the recorder) while it spins (so SIGINT stops spinning
+#: within this); it does not look after every
 #: callback (``spin_once`` in a Python loop: a sixth of a 65-node process's time went to
 #: that loop and to the executor's per-call context check)
 END_CHECK_PERIOD = 0.05
 
 
 class _Wake:
-    """A future that :func:`run_nodes` spins until: a node that ends, or SIGINT / SIGTERM,
-    completes it (callable from any thread); :meth:`reset` after each return."""
+    """A future that :func:`run_nodes` spins until: a node that ends completes it (callable
+    from any thread: the realtime plant's); :meth:`reset` after each return of the spin
+    gives a new one (the executors add a done-callback per spin call, which must not pile
+    up on one future), :meth:`close` when the loop is over (no callback into the executor
+    after that).  SIGINT / SIGTERM do not complete it: a signal handler that took the
+    future's lock while the main thread held it would deadlock; they are seen within
+    :data:`END_CHECK_PERIOD`."""
 
     def __init__(self):
         self.future = Future()
+        self.closed = False
 
     def __call__(self):
-        if not self.future.done():
-            self.future.set_result(True)
+        future = self.future
+        if not self.closed and not future.done():
+            future.set_result(True)
 
     def reset(self):
-        if self.future.done():
-            self.future = Future()
+        self.future = Future()
+
+    def close(self):
+        self.closed = True
 
 
 class EsdiNode(Node):
@@ -167,9 +177,6 @@ def init_stoppable(argv) -> threading.Event:
 
     def handler(signum, frame):
         stop.set()
-        wake = getattr(stop, 'wake', None)          # run_nodes: return from spinning now
-        if wake is not None:
-            wake()
     signal.signal(signal.SIGINT, handler)
     signal.signal(signal.SIGTERM, handler)
     return stop
@@ -305,7 +312,6 @@ def run_nodes(classes, args=None, label: str | None = None, namespaces=None) -> 
         wake = _Wake()
         for node in nodes:
             node.wake = wake
-        stop.wake = wake
         while running:
             try:
                 executor.spin_until_future_complete(wake.future, timeout_sec=END_CHECK_PERIOD)
@@ -320,14 +326,13 @@ def run_nodes(classes, args=None, label: str | None = None, namespaces=None) -> 
                 code = 1
                 break
             wake.reset()
-            if stop.is_set() or not rclpy.ok():
-                break
-            for node in [n for n in running if n.exit_code is not None]:
-                running.remove(node)
-                _report_end(node)
+            for node in [n for n in running if n.exit_code is not None]:   # before the stop check: a
+                running.remove(node)                                         # node that failed as the
+                _report_end(node)                                            # signal came is reported
                 code = max(code, node.exit_code)
-            if code:
+            if code or stop.is_set() or not rclpy.ok():
                 break
+        wake.close()
         for node in nodes:                       # no more steps (a realtime plant's thread)
             halt = getattr(node, 'halt', None)
             if halt is not None:

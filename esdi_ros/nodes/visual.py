@@ -3,7 +3,8 @@ plant) and the dither curve as a visualization_msgs/Marker (the controller).
 
 Both are throttled in simulated time (:class:`Throttle`) and built as rclpy message
 objects only when they are due and something subscribes to them (a lazy publisher, as
-image_transport's: a viewer that subscribes gets the next one), so the lockstep chain,
+image_transport's: a viewer that subscribes gets the next one; the path keeps its due
+poses meanwhile, so a late viewer sees the whole path), so the lockstep chain,
 which sends CDR bytes (:mod:`esdi_ros.core.cdr`), pays for them at most once per period
 (building and converting them cost a sixth of a composed graph's time when every due
 one was published).
