@@ -30,6 +30,7 @@ from rclpy.task import Future
 
 from ..core.errors import EsdiError
 from . import status
+from .callbacks import steady_clock
 from .parameters import declare_parameters, params_files, refuse_invalid_changes
 from .readiness import INFRASTRUCTURE, READY_TOPIC, ReadyReporter
 
@@ -54,12 +55,13 @@ END_CHECK_PERIOD = 0.05
 
 class _Wake:
     """A future that :func:`run_nodes` spins until: a node that ends completes it (callable
-    from any thread: the realtime plant's); :meth:`reset` after each return of the spin
+    from any thread: the realtime plant's), and a steady timer every
+    :data:`END_CHECK_PERIOD`; :meth:`reset` after each return of the spin
     gives a new one (the executors add a done-callback per spin call, which must not pile
     up on one future), :meth:`close` when the loop is over (no callback into the executor
     after that).  SIGINT / SIGTERM do not complete it: a signal handler that took the
-    future's lock while the main thread held it would deadlock; they are seen within
-    :data:`END_CHECK_PERIOD`."""
+    future's lock while the main thread held it would deadlock; the timer's next tick
+    brings them in, within :data:`END_CHECK_PERIOD`."""
 
     def __init__(self):
         self.future = Future()
@@ -103,7 +105,6 @@ class EsdiNode(Node):
         self.reporter = ReadyReporter(self) if self.REPORT else None
         end = os.environ.get(END_ENV)
         if end and self.get_parameter('use_sim_time').value:
-            from .callbacks import steady_clock
             parts = end.split(':')
             self._end_ns, timeout, self._end_stall = int(parts[0]), float(parts[1]), float(parts[2]) + 5.0
             self._end_deadline = time.monotonic() + timeout + 5.0
@@ -312,6 +313,9 @@ def run_nodes(classes, args=None, label: str | None = None, namespaces=None) -> 
         wake = _Wake()
         for node in nodes:
             node.wake = wake
+        # the EventsExecutor's spin_until_future_complete returns at its timeout only when idle:
+        # a lockstep graph never is, so a steady timer completes the future every period
+        nodes[0].create_timer(END_CHECK_PERIOD, wake, clock=steady_clock())
         while running:
             try:
                 executor.spin_until_future_complete(wake.future, timeout_sec=END_CHECK_PERIOD)
