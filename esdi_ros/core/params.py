@@ -282,8 +282,8 @@ NODE_SPECS: dict[str, list[Spec]] = {
         _s('clock_rate', 0.0, 'publish /clock from the playback time at this rate instead of the '
            "bag's /clock messages (0: off)", 'Hz', low=0.0),
         _s('queue_depth', 1000, 'depth of each publisher queue (keep last)', 'messages', low=1),
-        _s('wait_for_subscribers', 0, 'before playing, wait until every played topic has this many '
-           'matched subscriptions', low=0),
+        _s('wait_for_subscribers', 0, 'before playing, wait until every played topic (and /clock with '
+           'clock_rate > 0) has this many matched subscriptions', low=0),
         _s('start_timeout', 30.0, 'wait at most this long for the subscribers', 's', low=0.0, low_open=True),
     ],
 }

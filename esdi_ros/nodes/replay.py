@@ -13,8 +13,8 @@ bag's own /clock messages).
 Publishers use the QoS the bag recorded (``offered_qos_profiles``): reliability and
 durability of the recorded publishers if they all agree (rosbag2's rule; otherwise
 reliable, volatile), keep-last history of ``queue_depth``.  ``wait_for_subscribers``
-> 0 waits before playing until every played topic has that many matched subscriptions
-(e.g. a recorder), at most ``start_timeout`` s.
+> 0 waits before playing until every played topic (and /clock when ``clock_rate`` makes
+it) has that many matched subscriptions (e.g. a recorder), at most ``start_timeout`` s.
 
 Replaying a bag into a fresh recorder gives a bag with the same payloads in the same
 order per topic (test_replay.py).
@@ -105,7 +105,8 @@ class Replay(Node):
             return
         deadline = time.monotonic() + self.p['start_timeout']
         while not stop.is_set():
-            short = [t for t, pub in self.pubs.items() if pub.get_subscription_count() < n]
+            pubs = list(self.pubs.items()) + ([('/clock', self.clock_pub)] if self.clock_pub is not None else [])
+            short = [t for t, pub in pubs if pub.get_subscription_count() < n]
             if not short:
                 return
             if time.monotonic() > deadline:
