@@ -47,10 +47,12 @@ STOP_ACK_TIMEOUT = 2.0
 END_ENV = status.END_ENV
 #: how often (s) :func:`run_nodes` looks for SIGINT / SIGTERM and for nodes that have ended
 #: without :meth:`EsdiNode.wake` (the recorder) while it spins (so SIGINT stops spinning
-#: within this); it does not look after every
+#: within this; each return from the spin and the next call cost time: at 0.05 s a composed
+#: Fig. 4 ran ~10 % slower than at 0.5 s, two runs each, near this machine's noise); it does
+#: not look after every
 #: callback (``spin_once`` in a Python loop: a sixth of a 65-node process's time went to
 #: that loop and to the executor's per-call context check)
-END_CHECK_PERIOD = 0.05
+END_CHECK_PERIOD = 0.2
 
 
 class _Wake:
