@@ -118,6 +118,14 @@ STOP_PER_NODE = 0.15
 #: messages (a 64-robot fleet in one process has 257)
 SHOW_NODES = 8
 
+def _some(names: list) -> str:
+    """``names`` comma-joined, or the first two and how many more when there are more than
+    :data:`SHOW_NODES`."""
+    if len(names) <= SHOW_NODES:
+        return ', '.join(names)
+    return f'{", ".join(names[:2])} and {len(names) - 2} more nodes'
+
+
 class NodeFailure(EsdiError):
     """A node of the graph failed (the message names it and quotes its error)."""
 
@@ -894,14 +902,10 @@ class Graph:
             f'at step {self.step[0]} of {self.scenario.steps}' if self.step[0] else 'before step 0'
         err = self.status.errors.get(name, '') if name else ''
         label = process if len(members) <= SHOW_NODES else f'{members[0]}+...+{members[-1]}'
-        others = [n for n in members if n != name]
-        listed = ', '.join(others) if len(others) <= SHOW_NODES else \
-            f'{", ".join(others[:2])} and {len(others) - 2} more nodes'
-        where = f" (in process '{label}' with {listed})" if name and len(members) > 1 else ''
+        where = f" (in process '{label}' with {_some([n for n in members if n != name])})" \
+            if name and len(members) > 1 else ''
         if name is None:
-            every = ', '.join(members) if len(members) <= SHOW_NODES else \
-                f'{len(members)}: {", ".join(members[:2])}, ..., {members[-1]}'
-            text = f"process '{label}' (nodes {every}) {how} {when}"
+            text = f"process '{label}' (nodes {_some(members)}) {how} {when}"
             name = members[0]
         else:
             text = f"{self.name_of(name)}{where} {'failed' if err and len(members) > 1 else how} {when}"

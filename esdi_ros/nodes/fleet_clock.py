@@ -35,7 +35,7 @@ from ..core.errors import ParameterError
 from . import runtime
 from .callbacks import guarded, steady_clock
 from .messages import clock, data_qos, message_class, step_stamp_ns
-from .readiness import ReadinessMonitor
+from .readiness import ReadinessMonitor, first_problems
 
 
 class FleetClock(runtime.EsdiNode):
@@ -123,13 +123,10 @@ class FleetClock(runtime.EsdiNode):
     def on_watchdog(self):
         now = time.monotonic()
         if self.state == 'waiting':
-            if self.ready():
-                self.check_ready()
-            elif now - self.created > self.start_timeout:
-                problems = self.problems()
-                more = f' (and {len(problems) - 3} more)' if len(problems) > 3 else ''
+            self.check_ready()
+            if self.state == 'waiting' and now - self.created > self.start_timeout:
                 self.fail(f'the fleet is not up and matched after start_timeout = {self.start_timeout:g} s: '
-                          + '; '.join(problems[:3]) + more)
+                          + first_problems(self.problems()))
         elif self.state == 'running' and now - self.last_step > self.step_timeout:
             late = [self._robot(i) for i in range(len(self.robots)) if i not in self.got]
             self.fail(f'no {self.input.name} for step {self.k} (t = {self.k * self.h:.6g} s) within '

@@ -31,7 +31,7 @@ from .callbacks import guarded, steady_clock
 from .messages import ready_qos
 
 __all__ = ['READY_TOPIC', 'INFRASTRUCTURE', 'REPORT_PERIOD', 'REPORT_REPEAT', 'endpoint_counts', 'ReadyReporter',
-           'parse_report', 'ReadinessMonitor']
+           'parse_report', 'first_problems', 'ReadinessMonitor']
 
 #: the readiness handshake's topic (relative: it moves with the graph's namespace)
 READY_TOPIC = 'graph_ready'
@@ -113,6 +113,13 @@ def parse_report(msg) -> dict:
         n, low = kv.value.split()
         out[(kind, topic)] = (int(n), int(low))
     return out
+
+
+def first_problems(problems: list, n: int = 3) -> str:
+    """The first ``n`` of :meth:`ReadinessMonitor.problems`, '; '-joined, and how many more
+    (the start-timeout errors of the plant and of the fleet clock)."""
+    more = f' (and {len(problems) - n} more)' if len(problems) > n else ''
+    return '; '.join(problems[:n]) + more
 
 
 class ReadinessMonitor:

@@ -70,7 +70,7 @@ from ..core.errors import ParameterError
 from . import status
 from .callbacks import guarded, steady_clock
 from .messages import clock, read_clock, sample_index, step_stamp_ns
-from .readiness import ReadinessMonitor
+from .readiness import ReadinessMonitor, first_problems
 from .runtime import EsdiNode, status_name
 
 __all__ = ['SteppingPlant', 'RunningStats', 'tick_statistics', 'PROGRESS_PERIOD', 'ACK_TIMEOUT', 'SENT_RING',
@@ -319,10 +319,8 @@ class SteppingPlant(EsdiNode):
             if self.monitor.ready():
                 self.start()
             elif now - self.created > self.start_timeout:
-                problems = self.monitor.problems()
-                more = f' (and {len(problems) - 3} more)' if len(problems) > 3 else ''
                 self.fail(f'the graph is not up and matched after start_timeout = {self.start_timeout:g} s: '
-                          + '; '.join(problems[:3]) + more)
+                          + first_problems(self.monitor.problems()))
             return
         if self.state != 'running':
             return
