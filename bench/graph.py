@@ -24,7 +24,11 @@
    'while True: pass'``, started and stopped by the bench): a bare timer in one process
    at 200 Hz (what this machine lets a timer do), and the graph (plant ``mode:
    realtime``) at 200 Hz and 1 kHz (``/**.sample_rate=1000.0``), separate and composed
-   (``single``, ``plant.rt_priority=50``: SCHED_FIFO for the stepping thread): target and achieved
+   (``single``, ``plant.rt_priority=50``: SCHED_FIFO for the stepping thread, 49 for the
+   callbacks' thread), and a bare thread sleeping to 1 kHz deadlines under SCHED_FIFO 50
+   (no ROS, no work: this machine's wake-up latency, the floor of the plant's stepping
+   thread; on this VM it is late more often when the machine is idle than when two busy
+   processes keep both vCPUs running): target and achieved
    rate, their ratio, late_fraction ((late steps + missed slots) / slots; goal < 1 % at
    200 Hz), the largest tick lag, and the force age in samples (mean and max; from the
    plant's summary).
@@ -291,6 +295,30 @@ def timer_node(seconds: float, rate: float) -> int:
 
 # --- the measurements (run in this process; each starts and stops its own processes) -------------
 
+def deadline_node(seconds: float, rate: float, priority: int) -> int:
+    """A bare thread sleeping to absolute deadlines (the plant's ``sleep_until``) under
+    SCHED_FIFO ``priority``, no ROS, nothing to do per tick: what this machine lets the
+    realtime plant's stepping thread do at best (its wake-up latency)."""
+    from esdi_ros.nodes.stepping import request_realtime, sleep_until, tick_statistics
+
+    period = 1.0 / rate
+    refused = request_realtime(priority)
+    lags, n = [], int(round(seconds * rate))
+    t0 = time.monotonic()
+    for k in range(1, n + 1):
+        sleep_until(t0 + k * period)
+        lags.append(time.monotonic() - (t0 + k * period))
+    wall = time.monotonic() - t0
+    s = tick_statistics(lags, period, n)
+    print(json.dumps({'target_rate_hz': rate, 'achieved_rate_hz': n / wall, 'late_fraction': s['late_fraction'],
+                      'tick_lag_ms_max': s['tick_lag_ms_max'], 'rt_priority_applied': refused is None}))
+    return 0
+
+
+def bare_deadline(seconds: float, rate: float, priority: int = 50) -> dict:
+    return json.loads(measure(['--deadline-node', seconds, rate, priority], timeout=seconds + 60))
+
+
 def bare_timer(seconds: float, rate: float = 200.0) -> dict:
     return json.loads(measure(['--timer-node', seconds, rate], timeout=seconds + 60))
 
@@ -342,6 +370,8 @@ def realtime_cases(sc, seconds: float) -> list:
         (f'graph 200 Hz, {BUSY} busy', BUSY, lambda: graph_summary(rt)),
         ('graph 1 kHz', 0, lambda: graph_summary(rt1k)),
         (f'graph 1 kHz, {BUSY} busy', BUSY, lambda: graph_summary(rt1k)),
+        ('bare deadline 1 kHz rt 50', 0, lambda: bare_deadline(seconds, 1000.0)),
+        (f'bare deadline 1 kHz rt 50, {BUSY} busy', BUSY, lambda: bare_deadline(seconds, 1000.0)),
         ('composed 200 Hz rt 50', 0, lambda: graph_summary(rt_prio, 'single')),
         (f'composed 200 Hz rt 50, {BUSY} busy', BUSY, lambda: graph_summary(rt_prio, 'single')),
         ('composed 1 kHz rt 50', 0, lambda: graph_summary(rt1k_prio, 'single')),
@@ -362,6 +392,7 @@ def main(argv=None) -> int:
     ap.add_argument('--ring-node', nargs=2, type=int, help=argparse.SUPPRESS)
     ap.add_argument('--bare-graph-node', type=int, help=argparse.SUPPRESS)
     ap.add_argument('--timer-node', nargs=2, type=float, help=argparse.SUPPRESS)
+    ap.add_argument('--deadline-node', nargs=3, type=float, help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
     if args.ring_node:
         return ring_node(*args.ring_node)
@@ -369,6 +400,9 @@ def main(argv=None) -> int:
         return bare_graph_node(args.bare_graph_node)
     if args.timer_node:
         return timer_node(*args.timer_node)
+    if args.deadline_node:
+        seconds, rate, priority = args.deadline_node
+        return deadline_node(seconds, rate, int(priority))
     if args.steps < 1 or args.repeat < 1 or args.realtime < 0:
         ap.error('--steps and --repeat must be >= 1, --realtime >= 0')
 
@@ -420,10 +454,10 @@ def main(argv=None) -> int:
             print(f'realtime: {args.realtime:g} s per row; busy = processes running "while True: pass"; '
                   'goals: 200 Hz separate late_fraction < 0.01 busy; 1 kHz composed rt 50 busy: late_fraction < 0.01, '
                   'force_age_mean <= 1.05')
-            print(f'  {"case":30s} {"target Hz":>9s} {"achieved Hz":>11s} {"ratio":>6s} {"late_fraction":>13s} '
+            print(f'  {"case":34s} {"target Hz":>9s} {"achieved Hz":>11s} {"ratio":>6s} {"late_fraction":>13s} '
                   f'{"max lag ms":>10s} {"force_age_mean":>14s} {"force_age_max":>13s}')
             for label, s in rows:
-                print(f'  {label:30s} {s["target_rate_hz"]:9.1f} {s["achieved_rate_hz"]:11.1f} '
+                print(f'  {label:34s} {s["target_rate_hz"]:9.1f} {s["achieved_rate_hz"]:11.1f} '
                       f'{s["achieved_rate_hz"] / s["target_rate_hz"]:6.3f} {s["late_fraction"]:13.4f} '
                       f'{s["tick_lag_ms_max"]:10.2f} {_num(s.get("force_age_mean_samples"), "14.3f"):>14s} '
                       f'{_num(s.get("force_age_max_samples"), "13d"):>13s}')

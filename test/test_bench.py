@@ -96,9 +96,10 @@ def test_graph_bench():
     assert row(out, 'goal: graph separate / bare 4-process ring =', 1)[0] > 0
 
     assert 'late_fraction' in out and 'force_age_mean' in out
-    for label in ('bare timer 200 Hz', 'bare timer 200 Hz, 2 busy'):
+    for label, rate in (('bare timer 200 Hz', 200), ('bare timer 200 Hz, 2 busy', 200),
+                        ('bare deadline 1 kHz rt 50', 1000), ('bare deadline 1 kHz rt 50, 2 busy', 1000)):
         v = row(out, label, 5)                        # target, achieved, ratio, late_fraction, max lag
-        assert v[0] == 200 and v[1] > 0 and v[2] > 0 and 0 <= v[3] <= 1
+        assert v[0] == rate and v[1] > 0 and v[2] > 0 and 0 <= v[3] <= 1
     for label, rate in (('graph 200 Hz', 200), ('graph 200 Hz, 2 busy', 200), ('graph 1 kHz', 1000),
                         ('graph 1 kHz, 2 busy', 1000)):
         v = row(out, label, 7)                        # ... and force_age mean, max (samples)

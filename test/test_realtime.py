@@ -74,6 +74,8 @@ def test_realtime_with_rt_priority_completes(tmp_path, compose):
     s = json.loads(p.stdout)
     assert s['mode'] == 'realtime' and s['steps'] == 200 and s['rt_priority'] == 20
     assert s['rt_priority_applied'] is _may_sched_fifo(20)
+    # the thread of the callbacks (composed: the whole chain) just below the stepping thread
+    assert s['rt_callbacks_priority'] == (19 if _may_sched_fifo(20) else 0)
     assert s['achieved_rate_hz'] == pytest.approx(200.0, rel=0.05)
     assert 0.0 <= s['late_fraction'] <= 1.0 and s['force_age_mean_samples'] >= 0.0
 
@@ -91,6 +93,7 @@ def test_rt_priority_without_permission_warns_and_runs(tmp_path):
     assert p.returncode == 0, p.stderr
     s = json.loads(p.stdout)
     assert s['rt_priority'] == 50 and s['rt_priority_applied'] is False and s['steps'] == 200
+    assert s['rt_callbacks_priority'] == 0
     warnings = [line for line in (run_dir / 'plant.log').read_text().splitlines() if 'SCHED_FIFO' in line]
     assert len(warnings) == 1 and 'rt_priority = 50: SCHED_FIFO refused' in warnings[0] and 'normal scheduling' in warnings[0]
 

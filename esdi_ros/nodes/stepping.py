@@ -28,8 +28,14 @@ Start
     :data:`MAX_CATCH_UP` at once), applying the latest input received (zero-order hold;
     zero before the first), each published, so simulated time keeps pace with the wall
     clock.  ``rt_priority`` 1-99 asks for SCHED_FIFO at that priority for this thread
-    (:func:`request_realtime`); where the process may not (no CAP_SYS_NICE, RLIMIT_RTPRIO
-    too low), one warning line and normal scheduling.  At the end the plant reports the
+    and at one less (at least 1) for the thread that runs the node's callbacks -- the
+    executor's, which in a composed process runs the whole chain sensor -> highpass ->
+    controller -> plant (:func:`request_realtime`): at normal priority that thread, holding
+    the GIL, was preempted by other processes while the stepping thread waited for the GIL
+    (priority inversion; bench/graph.py, 1 kHz composed with two busy processes: 3-5 %
+    late steps and a force age of 0.4-1.1 samples with the stepping thread alone under
+    SCHED_FIFO, 0.2-1.3 % and 0.01-0.09 with both).  Where the process may not (no
+    CAP_SYS_NICE, RLIMIT_RTPRIO too low), one warning line and normal scheduling.  At the end the plant reports the
     achieved rate, late steps (run more than half a period after their deadline), missed
     slots, the jitter (:func:`tick_statistics`), the input age in samples (0: the input
     of the previous sample had arrived in time), the loop's round-trip latency and
@@ -188,6 +194,8 @@ class SteppingPlant(EsdiNode):
         self.watchdog = self.create_timer(0.1, self.on_watchdog, clock=steady_clock())
         self.rt_priority = p['rt_priority']
         self.rt_applied = False
+        self.rt_refused = None                             # why SCHED_FIFO was refused (None: applied or not asked)
+        self.rt_callbacks_priority = 0                     # SCHED_FIFO priority of the callbacks' thread (0: normal)
         self.rt_thread = None
         # realtime bookkeeping
         self.held = ((0.0, 0.0), -1)                       # the input applied (zero-order hold), its sample
@@ -217,6 +225,10 @@ class SteppingPlant(EsdiNode):
             # the thread must get the GIL at its deadline, not after the interpreter's default
             # switch interval (5 ms) while an executor thread runs callbacks (composed nodes)
             sys.setswitchinterval(min(SWITCH_INTERVAL, max(self.period / 10, 5e-5)))
+            # this thread runs the callbacks (start is called from one): just below the stepping thread
+            self.rt_refused = request_realtime(max(self.rt_priority - 1, 1) if self.rt_priority else 0)
+            self.rt_callbacks_priority = (os.sched_getparam(0).sched_priority
+                                          if self.rt_priority and self.rt_refused is None else 0)
             self.rt_thread = threading.Thread(target=self.realtime_loop, name=f'{self.get_name()} realtime',
                                               daemon=True)
             self.rt_thread.start()
@@ -274,7 +286,7 @@ class SteppingPlant(EsdiNode):
     def realtime_loop(self):
         """The realtime thread (module docstring): sleep to the next deadline, run every
         step that is due."""
-        why = request_realtime(self.rt_priority)
+        why = request_realtime(self.rt_priority) or self.rt_refused
         self.rt_applied = bool(self.rt_priority) and why is None
         if why is not None:
             self.get_logger().warning(f'rt_priority = {self.rt_priority}: SCHED_FIFO refused ({why}); '
@@ -406,7 +418,8 @@ class SteppingPlant(EsdiNode):
                       'force_age_mean_samples': ages.mean,
                       'round_trip_ms_mean': lat.mean * 1e3, 'round_trip_ms_max': (lat.max if lat.n else 0.0) * 1e3,
                       'forces_received': self.forces_received, 'forces_out_of_order': self.forces_out_of_order,
-                      'rt_priority': self.rt_priority, 'rt_priority_applied': self.rt_applied})
+                      'rt_priority': self.rt_priority, 'rt_priority_applied': self.rt_applied,
+                      'rt_callbacks_priority': self.rt_callbacks_priority})
         return s
 
 
