@@ -15,7 +15,10 @@
    - ``graph separate``: the source-seeking graph (Fig. 4, a = 1) by esdi_ros.launch, one
      process per node;
    - ``graph composed (groups)``: ``--compose plant+sensor,highpass+controller`` (two
-     processes); ``graph composed (single)``: ``--compose single`` (one process).
+     processes); ``graph composed (single)``: ``--compose single`` (one process; the
+     messages between its nodes handed over directly, esdi_ros/nodes/intraprocess.py);
+     ``graph composed (single, DDS)``: the same with every message through Fast DDS
+     (``ESDI_INTRAPROCESS=0``).
 
    Goals of the issue: graph separate / bare 4-process ring >= 0.70; composed (single) /
    separate >= 5, Fig. 4 composed <= 10 s; moonshot composed / bare 1-process >= 0.5.
@@ -346,6 +349,20 @@ def graph_rate(sc, compose=None) -> float:
     return graph_summary(sc, compose)['steps_per_s']
 
 
+def graph_rate_through_dds(sc, compose: str) -> float:
+    """A composed run with every message through Fast DDS (no intra-process delivery)."""
+    from esdi_ros.nodes import intraprocess
+    before = os.environ.get(intraprocess.ENV)
+    os.environ[intraprocess.ENV] = '0'
+    try:
+        return graph_rate(sc, compose)
+    finally:
+        if before is None:
+            del os.environ[intraprocess.ENV]
+        else:
+            os.environ[intraprocess.ENV] = before
+
+
 def lockstep_cases(sc, steps: int) -> list:
     """(label, function returning steps/s): one entry per measured configuration."""
     lock = sc.with_values('plant', duration=steps * sc.h, mode='lockstep')
@@ -354,6 +371,7 @@ def lockstep_cases(sc, steps: int) -> list:
         ('bare 1-process graph', lambda: bare_graph(steps)),
         ('graph separate', lambda: graph_rate(lock)),
         ('graph composed (groups)', lambda: graph_rate(lock, 'plant+sensor,highpass+controller')),
+        ('graph composed (single, DDS)', lambda: graph_rate_through_dds(lock, 'single')),
         ('graph composed (single)', lambda: graph_rate(lock, 'single')),
     ]
 
@@ -434,9 +452,9 @@ def main(argv=None) -> int:
         med = {label: statistics.median(r) for label, r in rates.items()}
         ring, one = med['bare 4-process ring'], med['bare 1-process graph']
         print(f'lockstep: {args.steps} steps per run, median of {args.repeat} run(s)')
-        print(f'  {"case":30s} {"steps/s":>9s} {"ratio to ring":>14s} {"ratio to 1-process":>19s}')
+        print(f'  {"case":34s} {"steps/s":>9s} {"ratio to ring":>14s} {"ratio to 1-process":>19s}')
         for label, r in med.items():
-            print(f'  {label:30s} {r:9.1f} {r / ring:14.2f} {r / one:19.2f}')
+            print(f'  {label:34s} {r:9.1f} {r / ring:14.2f} {r / one:19.2f}')
         g = med['graph separate'] / ring
         print(f'  goal: graph separate / bare 4-process ring = {g:.2f} (>= 0.70: {"met" if g >= 0.7 else "NOT met"})')
         c = med['graph composed (single)'] / med['graph separate']

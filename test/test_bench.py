@@ -90,7 +90,9 @@ def test_graph_bench():
     out = run_bench('graph.py', '--steps', 200, '--repeat', 1, '--realtime', 1)
     assert f'ROS_DOMAIN_ID {os.environ["ROS_DOMAIN_ID"]}' in out
     assert 'ratio to ring' in out and 'ratio to 1-process' in out
-    lock = {k: row(out, k, 3) for k in ('bare 4-process ring', 'bare 1-process graph', 'graph separate')}
+    lock = {k: row(out, k, 3) for k in ('bare 4-process ring', 'bare 1-process graph', 'graph separate',
+                                        'graph composed (groups)', 'graph composed (single, DDS)',
+                                        'graph composed (single)')}
     assert all(v[0] > 0 and v[1] > 0 and v[2] > 0 for v in lock.values())   # steps/s and both ratios
     assert lock['bare 4-process ring'][1] == 1.0 and lock['bare 1-process graph'][2] == 1.0
     assert row(out, 'goal: graph separate / bare 4-process ring =', 1)[0] > 0

@@ -10,9 +10,11 @@ Usage (a ROS install; ``esdi run --compose`` starts it the same way)::
 :mod:`esdi_ros.core.graphs` and the tool nodes: recorder, field_map, fleet_clock), each
 optionally in a namespace (``a05/plant``: the plant of robot a05, whose fully qualified
 name is /a05/plant); each is created with that name and reads its section of the
-parameter files, exactly as when it runs alone.  In one process the messages between the nodes stay inside Fast DDS (no network
-stack, no second interpreter), the nodes on /clock share one time source, and the loop
-runs several times faster than with one process per node (bench/graph.py).  The process
+parameter files, exactly as when it runs alone.  In one process the messages between the
+nodes are handed over directly while no subscriber outside the process listens
+(:mod:`esdi_ros.nodes.intraprocess`; else through Fast DDS, without network stack or
+second interpreter), the nodes on /clock share one time source, and the loop runs several
+times faster than with one process per node (bench/graph.py).  The process
 runs until every node has ended by itself or it gets SIGINT / SIGTERM; then the nodes
 stop in order: the recorder last, after the others' messages are acknowledged
 (:func:`esdi_ros.nodes.runtime.run_nodes`).  A node that fails is named in the error line

@@ -29,7 +29,7 @@ from rclpy.signals import SignalHandlerOptions
 from rclpy.task import Future
 
 from ..core.errors import EsdiError
-from . import status
+from . import intraprocess, status
 from .callbacks import steady_clock
 from .parameters import declare_parameters, params_files, refuse_invalid_changes
 from .readiness import INFRASTRUCTURE, READY_TOPIC, ReadyReporter
@@ -275,8 +275,9 @@ def _report_end(node):
 
 
 def run_nodes(classes, args=None, label: str | None = None, namespaces=None) -> int:
-    """Run one node per class of ``classes`` in this process, on one executor, until every
-    one has ended by itself (:meth:`EsdiNode.finish` / :meth:`EsdiNode.fail`), one has
+    """Run one node per class of ``classes`` in this process, on one executor (with
+    :class:`~esdi_ros.nodes.intraprocess.LocalDelivery` between them when there are
+    several), until every one has ended by itself (:meth:`EsdiNode.finish` / :meth:`EsdiNode.fail`), one has
     failed, or SIGINT / SIGTERM arrives; then stop them: first every node without
     ``STOP_LAST`` waits until its messages are acknowledged (:func:`wait_acked`), then
     the ``STOP_LAST`` nodes (the recorder) take what is still queued (``drain``) and
@@ -318,17 +319,18 @@ def run_nodes(classes, args=None, label: str | None = None, namespaces=None) -> 
         # the EventsExecutor's spin_until_future_complete returns at its timeout only when idle:
         # a lockstep graph never is, so a steady timer completes the future every period
         nodes[0].create_timer(END_CHECK_PERIOD, wake, clock=steady_clock())
+        # several nodes: messages between them are handed over directly (nodes/intraprocess.py)
+        local = intraprocess.LocalDelivery(executor, nodes, wake) if len(nodes) > 1 and intraprocess.enabled() \
+            else None
         while running:
             try:
                 executor.spin_until_future_complete(wake.future, timeout_sec=END_CHECK_PERIOD)
+                if local is not None and local.failure() is not None:
+                    raise local.failure()
             except (KeyboardInterrupt, ExternalShutdownException):
                 break
             except Exception as err:             # a bug in a callback: name its node, keep the trace
-                name = _node_of(err, nodes, label)
-                print(f'{name}: error: {type(err).__name__}: {err}', file=sys.stderr)
-                traceback.print_exc()
-                status.emit('error', name, message=f'{type(err).__name__}: {err}')
-                status.emit('finished', name, code=1)
+                _report_bug(err, _node_of(err, nodes, label))
                 code = 1
                 break
             wake.reset()
@@ -343,6 +345,13 @@ def run_nodes(classes, args=None, label: str | None = None, namespaces=None) -> 
             halt = getattr(node, 'halt', None)
             if halt is not None:
                 halt()
+        last = [n for n in nodes if getattr(n, 'STOP_LAST', False)]
+        if local is not None:                    # what is still queued: to the recorder, as DDS would
+            local.close(keep_running=last if code == 0 else ())
+            if code == 0 and local.failure() is not None:
+                err = local.failure()
+                _report_bug(err, _node_of(err, nodes, label))
+                code = 1
         first = [n for n in nodes if not getattr(n, 'STOP_LAST', False)]
         deadline = time.monotonic() + STOP_ACK_TIMEOUT          # one budget for the whole process
         for node in first:
@@ -350,7 +359,6 @@ def run_nodes(classes, args=None, label: str | None = None, namespaces=None) -> 
             if left:
                 print(f'{node.get_name()}: warning: not acknowledged by every subscriber within '
                       f'{STOP_ACK_TIMEOUT:g} s: ' + ', '.join(left), file=sys.stderr)
-        last = [n for n in nodes if getattr(n, 'STOP_LAST', False)]
         if last and code == 0:
             for node in first:                   # the recorder drains alone: the loop is over
                 executor.remove_node(node)
@@ -366,6 +374,15 @@ def run_nodes(classes, args=None, label: str | None = None, namespaces=None) -> 
             node.destroy_node()
         rclpy.try_shutdown()
     return code
+
+
+def _report_bug(err: BaseException, name: str):
+    """A callback of node ``name`` raised ``err`` (a bug): its error line with the trace
+    (stderr) and the status channel's ``error`` and ``finished``."""
+    print(f'{name}: error: {type(err).__name__}: {err}', file=sys.stderr)
+    traceback.print_exception(err)
+    status.emit('error', name, message=f'{type(err).__name__}: {err}')
+    status.emit('finished', name, code=1)
 
 
 def _node_of(err: BaseException, nodes, label: str) -> str:
