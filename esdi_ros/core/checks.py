@@ -49,7 +49,6 @@ import dataclasses
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy import optimize
 
 from . import averaging, graphs, landscape, simulate
 from .recording import Run, step_stamp_ns
@@ -143,6 +142,7 @@ def nearest_local_max(field, manifold, q0):
 
     def g(q):
         return -np.asarray(averaging.grad_psi_bar(field, manifold, q), dtype=float)
+    from scipy import optimize            # here: the import costs ~1 s, which every esdi command paid
     res = optimize.minimize(f, np.asarray(q0, dtype=float), jac=g, method='BFGS', options={'gtol': 1e-10})
     grad = float(np.linalg.norm(g(res.x)))
     return res.x, -float(res.fun), bool(res.success or grad < 1e-7)

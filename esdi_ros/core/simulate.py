@@ -21,7 +21,6 @@ import time
 from dataclasses import dataclass, field as dc_field, replace
 
 import numpy as np
-from scipy.integrate import solve_ivp
 
 from . import digital, dynamics, graphs, kernels
 from .errors import FieldDomainError, ParameterError
@@ -275,6 +274,7 @@ def run_ss_averaged(sc: Scenario, duration: float | None = None, rtol: float = 1
 
 def _solve(rhs, t, x0, method, rtol, atol, max_step=np.inf):
     """solve_ivp on t with t_eval = t; the result carries ``compute_s``, its seconds."""
+    from scipy.integrate import solve_ivp     # here: importing scipy.integrate costs ~1 s
     t0 = time.perf_counter()
     sol = solve_ivp(rhs, (t[0], t[-1]), x0, method=method, t_eval=t, rtol=rtol, atol=atol,
                     max_step=max_step)
