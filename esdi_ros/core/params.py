@@ -154,9 +154,10 @@ REALTIME_COMMON = [
        low=0.0, low_open=True),
     _s('step_timeout', 5.0, 'lockstep: stop with an error if a step gets no answer for this long', 's',
        low=0.0, low_open=True),
-    _s('rt_priority', 0, 'realtime mode: SCHED_FIFO priority (1-99) of the stepping thread, and one less (at '
-       "least 1) for the thread that runs the node's callbacks (composed: the whole chain); 0: normal "
-       'scheduling (where the process may not, one warning and normal scheduling)', '', low=0, high=99),
+    _s('rt_priority', 0, 'realtime mode: SCHED_FIFO priority (1-99) of the stepping thread, and once granted one '
+       "less (at least 1) for the thread that runs the process's callbacks (composed: the whole chain and the "
+       'recorder) until the run stops; 0: normal scheduling (where the process may not, one warning and normal '
+       'scheduling)', '', low=0, high=99),
     _s('clock_source', 'own', "'own': the plant publishes /clock and starts when wait_for is matched; 'fleet': "
        'one robot of a fleet: the fleet_clock publishes /clock, the plant reports its readiness, starts at '
        '/clock t_0 and steps k -> k+1 once its input of step k and /clock t_(k+1) are both in '

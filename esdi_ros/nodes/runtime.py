@@ -29,7 +29,7 @@ from rclpy.signals import SignalHandlerOptions
 from rclpy.task import Future
 
 from ..core.errors import EsdiError
-from . import intraprocess, status
+from . import intraprocess, status, timesource
 from .callbacks import steady_clock
 from .parameters import declare_parameters, params_files, refuse_invalid_changes
 from .readiness import INFRASTRUCTURE, READY_TOPIC, ReadyReporter
@@ -311,7 +311,7 @@ def run_nodes(classes, args=None, label: str | None = None, namespaces=None) -> 
         executor = make_executor()
         for node in nodes:
             executor.add_node(node)
-        share_time_source(nodes)
+        timesource.share(nodes)
         running = list(nodes)
         wake = _Wake()
         for node in nodes:
@@ -347,7 +347,11 @@ def run_nodes(classes, args=None, label: str | None = None, namespaces=None) -> 
                 halt()
         last = [n for n in nodes if getattr(n, 'STOP_LAST', False)]
         if local is not None:                    # what is still queued: to the recorder, as DDS would
-            local.close(keep_running=last if code == 0 else ())
+            dropped = local.close(keep_running=last if code == 0 else ())
+            if dropped:
+                print(f'{label}: warning: {dropped} messages between the nodes of this process were dropped (the '
+                      f'executor lagged more than {intraprocess.DATA_DEPTH} samples, or the stop took longer than '
+                      f'{intraprocess.CLOSE_LIMIT:g} s)', file=sys.stderr)
             if code == 0 and local.failure() is not None:
                 err = local.failure()
                 _report_bug(err, _node_of(err, nodes, label))
@@ -397,17 +401,3 @@ def _node_of(err: BaseException, nodes, label: str) -> str:
     if found is not None:
         return status_name(found)
     return status_name(nodes[0]) if len(nodes) == 1 else label
-
-
-def share_time_source(nodes):
-    """Nodes in one process that run on /clock (``use_sim_time``) share the first one's
-    time source: one /clock subscription per process instead of one per node (each
-    deserializes every /clock message in Python).  Each node keeps its own clock, which
-    the shared source sets."""
-    sim = [n for n in nodes if n.get_parameter('use_sim_time').value]
-    if len(sim) < 2:
-        return
-    source = sim[0]._time_source          # rclpy's TimeSource of the node (no public accessor)
-    for node in sim[1:]:
-        node._time_source.detach_node()
-        source.attach_clock(node.get_clock())

@@ -28,9 +28,10 @@ Start
     :data:`MAX_CATCH_UP` at once), applying the latest input received (zero-order hold;
     zero before the first), each published, so simulated time keeps pace with the wall
     clock.  ``rt_priority`` 1-99 asks for SCHED_FIFO at that priority for this thread
-    and at one less (at least 1) for the thread that runs the node's callbacks -- the
-    executor's, which in a composed process runs the whole chain sensor -> highpass ->
-    controller -> plant (:func:`request_realtime`): at normal priority that thread, holding
+    and then, if granted, at one less (at least 1) for the thread that runs the process's
+    callbacks -- the executor's, which in a composed process runs the whole chain sensor ->
+    highpass -> controller -> plant and the recorder's writing (:func:`request_realtime`;
+    back to normal scheduling when the run stops, :meth:`halt`): at normal priority that thread, holding
     the GIL, was preempted by other processes while the stepping thread waited for the GIL
     (priority inversion; bench/graph.py, 1 kHz composed with two busy processes: 3-5 %
     late steps and a force age of 0.4-1.1 samples with the stepping thread alone under
@@ -60,6 +61,7 @@ same as a ``progress`` event.
 """
 from __future__ import annotations
 
+import contextlib
 import ctypes
 import json
 import math
@@ -194,8 +196,9 @@ class SteppingPlant(EsdiNode):
         self.watchdog = self.create_timer(0.1, self.on_watchdog, clock=steady_clock())
         self.rt_priority = p['rt_priority']
         self.rt_applied = False
-        self.rt_refused = None                             # why SCHED_FIFO was refused (None: applied or not asked)
+        self._rt_asked = threading.Event()                 # the stepping thread has asked for its priority
         self.rt_callbacks_priority = 0                     # SCHED_FIFO priority of the callbacks' thread (0: normal)
+        self.rt_callbacks_tid = None                       # that thread (its priority is reset by halt)
         self.rt_thread = None
         # realtime bookkeeping
         self.held = ((0.0, 0.0), -1)                       # the input applied (zero-order hold), its sample
@@ -225,13 +228,20 @@ class SteppingPlant(EsdiNode):
             # the thread must get the GIL at its deadline, not after the interpreter's default
             # switch interval (5 ms) while an executor thread runs callbacks (composed nodes)
             sys.setswitchinterval(min(SWITCH_INTERVAL, max(self.period / 10, 5e-5)))
-            # this thread runs the callbacks (start is called from one): just below the stepping thread
-            self.rt_refused = request_realtime(max(self.rt_priority - 1, 1) if self.rt_priority else 0)
-            self.rt_callbacks_priority = (os.sched_getparam(0).sched_priority
-                                          if self.rt_priority and self.rt_refused is None else 0)
             self.rt_thread = threading.Thread(target=self.realtime_loop, name=f'{self.get_name()} realtime',
                                               daemon=True)
             self.rt_thread.start()
+            # this thread runs the callbacks (start is called from one): just below the stepping
+            # thread, once that one has its priority (never above it); back to normal in halt()
+            self._rt_asked.wait(timeout=1.0)
+            if self.rt_applied:
+                why = request_realtime(max(self.rt_priority - 1, 1))
+                if why is None:
+                    self.rt_callbacks_tid = threading.get_native_id()
+                    self.rt_callbacks_priority = os.sched_getparam(0).sched_priority
+                else:
+                    self.get_logger().warning(f'rt_priority = {self.rt_priority}: SCHED_FIFO refused for the '
+                                              f"callbacks' thread ({why}); it runs with normal scheduling")
 
     # -- one sample ----------------------------------------------------------------------------
     def publish_sample(self):
@@ -286,8 +296,9 @@ class SteppingPlant(EsdiNode):
     def realtime_loop(self):
         """The realtime thread (module docstring): sleep to the next deadline, run every
         step that is due."""
-        why = request_realtime(self.rt_priority) or self.rt_refused
+        why = request_realtime(self.rt_priority)
         self.rt_applied = bool(self.rt_priority) and why is None
+        self._rt_asked.set()
         if why is not None:
             self.get_logger().warning(f'rt_priority = {self.rt_priority}: SCHED_FIFO refused ({why}); '
                                       'running with normal scheduling')
@@ -314,6 +325,10 @@ class SteppingPlant(EsdiNode):
         or, in :meth:`complete`, its wait for acknowledgements)."""
         if self.state in ('waiting', 'running'):
             self.state = 'stopped'
+        if self.rt_callbacks_tid is not None:           # the rest of the process (drain, shutdown): normal
+            with contextlib.suppress(OSError):
+                os.sched_setscheduler(self.rt_callbacks_tid, os.SCHED_OTHER, os.sched_param(0))
+            self.rt_callbacks_tid = None
         if self.rt_thread is not None and self.rt_thread is not threading.current_thread():
             self.rt_thread.join(timeout=ACK_TIMEOUT + 1.0)
 
