@@ -31,9 +31,11 @@ Order and re-entrance: ``publish`` appends the message to one FIFO queue of the 
 (under a lock, from any thread: the realtime plant's stepping thread too); the queue is
 delivered by an executor task (``executor.create_task``), at most :data:`BATCH`
 messages per task, so callbacks never nest, a step's messages go out in the order they
-were published, and timers and other events run between batches.  Like the DDS
-histories it replaces, the queue keeps the last ``DATA_DEPTH`` messages per publisher
-(an executor lagging further in realtime loses the oldest; ``dropped`` counts them).  A
+were published, and timers and other events run between batches.  The queue holds at
+most ``DATA_DEPTH`` messages per routed publisher in all, the oldest dropped first (``dropped``
+counts them): the bound of the DDS histories it replaces when every publisher publishes
+once a step, as the graphs' do (an executor lagging further in realtime loses the
+oldest samples, as with DDS).  A
 callback that raises stops the delivery; :meth:`LocalDelivery.failure` gives the
 exception (its traceback names the node) to the process's runner, which reports it as if
 the executor had raised it.  When the run stops, :meth:`LocalDelivery.close` delivers
@@ -172,7 +174,7 @@ class LocalDelivery:
                     route = _Route(self, pub)
                     pub.publish = route.publish         # the instance attribute shadows the method
                     self.routes.append(route)
-        #: keep last DATA_DEPTH messages per publisher, as the DDS histories do
+        #: at most DATA_DEPTH queued messages per routed publisher in all (module docstring)
         self.limit = DATA_DEPTH * max(len(self.routes), 1)
         self.queue: collections.deque = collections.deque()
 
