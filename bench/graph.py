@@ -263,9 +263,10 @@ def bare_graph_node(steps: int) -> int:
 def timer_node(seconds: float, rate: float) -> int:
     """A bare timer at ``rate`` Hz on the nodes' executor in one process: how often this
     machine lets a tick come late (> half a period after its slot) or skips it."""
-    import numpy as np
     import rclpy
     from rclpy.clock import Clock, ClockType
+
+    from esdi_ros.nodes.stepping import tick_statistics
 
     period = 1.0 / rate
     stop = init_ros()
@@ -287,12 +288,10 @@ def timer_node(seconds: float, rate: float) -> int:
         ex.shutdown()
         node.destroy_node()
         rclpy.try_shutdown()
-    a = np.array(ticks)
-    lag = a[:, 0] - a[:, 1]
-    slots = max(int(round((a[-1, 1] - t0) / period)), len(a))
-    late, missed = int(np.sum(lag > period / 2)), slots - len(a)
-    print(json.dumps({'target_rate_hz': rate, 'achieved_rate_hz': len(a) / (a[-1, 0] - t0),
-                      'late_fraction': (late + missed) / slots, 'tick_lag_ms_max': float(lag.max() * 1e3)}))
+    s = tick_statistics([when - slot for when, slot in ticks], period,
+                        max(int(round((ticks[-1][1] - t0) / period)), len(ticks)))
+    print(json.dumps({'target_rate_hz': rate, 'achieved_rate_hz': len(ticks) / (ticks[-1][0] - t0),
+                      'late_fraction': s['late_fraction'], 'tick_lag_ms_max': s['tick_lag_ms_max']}))
     return 0
 
 
@@ -351,16 +350,11 @@ def graph_rate(sc, compose=None) -> float:
 
 def graph_rate_through_dds(sc, compose: str) -> float:
     """A composed run with every message through Fast DDS (no intra-process delivery)."""
+    from unittest import mock
+
     from esdi_ros.nodes import intraprocess
-    before = os.environ.get(intraprocess.ENV)
-    os.environ[intraprocess.ENV] = '0'
-    try:
+    with mock.patch.dict(os.environ, {intraprocess.ENV: '0'}):
         return graph_rate(sc, compose)
-    finally:
-        if before is None:
-            del os.environ[intraprocess.ENV]
-        else:
-            os.environ[intraprocess.ENV] = before
 
 
 def lockstep_cases(sc, steps: int) -> list:
