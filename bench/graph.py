@@ -155,11 +155,16 @@ def ring_node(role: int, steps: int) -> int:
     ex.add_node(node)
     code = 0
     try:
-        if role == 0:                             # start when the ring is closed (both ends matched)
-            if not spin_until(ex, lambda: pub.get_subscription_count() >= 1 and sub.get_publisher_count() >= 1,
-                              stop, MATCH_TIMEOUT):
+        if role == 0:
+            def closed():
+                """Both own ends matched and every link's two ends in the graph: the first
+                message on a link not yet matched is lost, and the ring hangs (seen once)."""
+                return (pub.get_subscription_count() >= 1 and sub.get_publisher_count() >= 1
+                        and all(node.count_publishers(f'/ring{r}') >= 1 and node.count_subscribers(f'/ring{r}') >= 1
+                                for r in range(RING)))
+            if not spin_until(ex, closed, stop, MATCH_TIMEOUT):
                 return 1
-            t = time.monotonic() + 1.0            # let the other links match too
+            t = time.monotonic() + 1.0            # then let those links match
             spin_until(ex, lambda: time.monotonic() > t, stop)
             state['t0'] = time.monotonic()
             pub.publish(serialize_message(Float64(data=1.0)))
