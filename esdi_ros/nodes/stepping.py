@@ -33,9 +33,10 @@ Start
     highpass -> controller -> plant and the recorder's writing (:func:`request_realtime`;
     back to normal scheduling when the run stops, :meth:`halt`): at normal priority that thread, holding
     the GIL, was preempted by other processes while the stepping thread waited for the GIL
-    (priority inversion; ``esdi run --mode realtime`` at 1 kHz composed with two busy processes, six runs: 3-5 %
-    late steps and a force age of 0.4-1.1 samples with the stepping thread alone under
-    SCHED_FIFO, 0.2-1.3 % and 0.01-0.09 with both).  Where the process may not (no
+    (priority inversion; ``esdi run --mode realtime`` at 1 kHz composed with two busy
+    processes: 3.4-10 % late steps and a force age of 0.4-2.2 samples in five runs with the
+    stepping thread alone under SCHED_FIFO, 0.24-12 % (median 0.9 %) and 0.01-0.49 in ten
+    runs with both).  Where the process may not (no
     CAP_SYS_NICE, RLIMIT_RTPRIO too low), one warning line and normal scheduling.  At the end the plant reports the
     achieved rate, late steps (run more than half a period after their deadline), missed
     slots, the jitter (:func:`tick_statistics`), the input age in samples (0: the input
