@@ -26,15 +26,18 @@
 2. realtime, ``--realtime`` seconds per row, quiet and with 2 busy processes (``python -c
    'while True: pass'``, started and stopped by the bench): a bare timer in one process
    at 200 Hz (what this machine lets a timer do), and the graph (plant ``mode:
-   realtime``) at 200 Hz and 1 kHz (``/**.sample_rate=1000.0``), separate and composed
-   (``single``, ``plant.rt_priority=50``: SCHED_FIFO for the stepping thread, 49 for the
-   callbacks' thread), and a bare thread sleeping to 1 kHz deadlines under SCHED_FIFO 50
+   realtime``) at 200 Hz and 1 kHz (``/**.sample_rate=1000.0``), separate, separate at 200 Hz
+   with ``plant.rt_priority=50`` (SCHED_FIFO for the plant's stepping thread, 49 for its
+   callbacks' thread; the other three processes at normal priority) and composed (``single``,
+   ``plant.rt_priority=50``), and a bare thread sleeping to 1 kHz deadlines under SCHED_FIFO 50
    (no ROS, no work: this machine's wake-up latency, the floor of the plant's stepping
    thread; on this VM it is late more often when the machine is idle than when two busy
    processes keep both vCPUs running): target and achieved
-   rate, their ratio, late_fraction ((late steps + missed slots) / slots; goal < 1 % at
-   200 Hz), the largest tick lag, and the force age in samples (mean and max; from the
-   plant's summary).
+   rate, their ratio, late_fraction ((late steps + missed slots) / slots), the largest
+   tick lag, and the force age in samples (mean and max; from the plant's summary); then
+   the goals: 200 Hz separate with 2 busy < 1 % late (with and without rt_priority; the
+   bare timer beside them), 1 kHz composed rt 50 with 2 busy < 1 % late and force age
+   <= 1.05.
 
 Every process uses the nodes' executor (EventsExecutor, ``spin_until_future_complete``
 with a timeout; ESDI_EXECUTOR=single: SingleThreadedExecutor) and QoS (reliable, volatile, keep last
@@ -387,6 +390,8 @@ def realtime_cases(sc, seconds: float) -> list:
         (f'graph 200 Hz, {BUSY} busy', BUSY, lambda: graph_summary(rt)),
         ('graph 1 kHz', 0, lambda: graph_summary(rt1k)),
         (f'graph 1 kHz, {BUSY} busy', BUSY, lambda: graph_summary(rt1k)),
+        ('graph 200 Hz rt 50', 0, lambda: graph_summary(rt_prio)),
+        (f'graph 200 Hz rt 50, {BUSY} busy', BUSY, lambda: graph_summary(rt_prio)),
         ('bare deadline 1 kHz rt 50', 0, lambda: bare_deadline(seconds, 1000.0)),
         (f'bare deadline 1 kHz rt 50, {BUSY} busy', BUSY, lambda: bare_deadline(seconds, 1000.0)),
         ('composed 200 Hz rt 50', 0, lambda: graph_summary(rt_prio, 'single')),
@@ -394,6 +399,22 @@ def realtime_cases(sc, seconds: float) -> list:
         ('composed 1 kHz rt 50', 0, lambda: graph_summary(rt1k_prio, 'single')),
         (f'composed 1 kHz rt 50, {BUSY} busy', BUSY, lambda: graph_summary(rt1k_prio, 'single')),
     ]
+
+
+def realtime_goals(rows: dict) -> str:
+    """The issue's realtime goals, evaluated on the rows (label -> columns)."""
+    def met(ok: bool) -> str:
+        return 'met' if ok else 'NOT met'
+    plain, prio = rows[f'graph 200 Hz, {BUSY} busy'], rows[f'graph 200 Hz rt 50, {BUSY} busy']
+    fast = rows[f'composed 1 kHz rt 50, {BUSY} busy']
+    age = fast.get('force_age_mean_samples')
+    return (f'  goal: graph separate 200 Hz, {BUSY} busy: late_fraction < 0.01: {prio["late_fraction"]:.4f} with '
+            f'plant.rt_priority 50 ({met(prio["late_fraction"] < 0.01)}), {plain["late_fraction"]:.4f} without '
+            f'({met(plain["late_fraction"] < 0.01)}; the bare timer: '
+            f'{rows[f"bare timer 200 Hz, {BUSY} busy"]["late_fraction"]:.4f})\n'
+            f'  goal: composed 1 kHz rt 50, {BUSY} busy: late_fraction {fast["late_fraction"]:.4f} (< 0.01: '
+            f'{met(fast["late_fraction"] < 0.01)}), force_age_mean {_num(age, ".3f")} (<= 1.05: '
+            f'{met(age is not None and age <= 1.05)})')
 
 
 def _num(x, fmt: str) -> str:
@@ -468,9 +489,7 @@ def main(argv=None) -> int:
                 with busy(n):
                     rows.append((label, fn()))
                 print(f'  {label}: late_fraction {rows[-1][1]["late_fraction"]:.4f}', file=sys.stderr, flush=True)
-            print(f'realtime: {args.realtime:g} s per row; busy = processes running "while True: pass"; '
-                  'goals: 200 Hz separate late_fraction < 0.01 busy; 1 kHz composed rt 50 busy: late_fraction < 0.01, '
-                  'force_age_mean <= 1.05')
+            print(f'realtime: {args.realtime:g} s per row; busy = processes running "while True: pass"')
             print(f'  {"case":34s} {"target Hz":>9s} {"achieved Hz":>11s} {"ratio":>6s} {"late_fraction":>13s} '
                   f'{"max lag ms":>10s} {"force_age_mean":>14s} {"force_age_max":>13s}')
             for label, s in rows:
@@ -478,6 +497,7 @@ def main(argv=None) -> int:
                       f'{s["achieved_rate_hz"] / s["target_rate_hz"]:6.3f} {s["late_fraction"]:13.4f} '
                       f'{s["tick_lag_ms_max"]:10.2f} {_num(s.get("force_age_mean_samples"), "14.3f"):>14s} '
                       f'{_num(s.get("force_age_max_samples"), "13d"):>13s}')
+            print(realtime_goals(dict(rows)), flush=True)
     finally:
         shutil.rmtree(work, ignore_errors=True)
     print(f'load average at the end {os.getloadavg()[0]:.2f}')

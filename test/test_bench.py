@@ -103,9 +103,13 @@ def test_graph_bench():
         v = row(out, label, 5)                        # target, achieved, ratio, late_fraction, max lag
         assert v[0] == rate and v[1] > 0 and v[2] > 0 and 0 <= v[3] <= 1
     for label, rate in (('graph 200 Hz', 200), ('graph 200 Hz, 2 busy', 200), ('graph 1 kHz', 1000),
-                        ('graph 1 kHz, 2 busy', 1000)):
+                        ('graph 1 kHz, 2 busy', 1000), ('graph 200 Hz rt 50', 200), ('graph 200 Hz rt 50, 2 busy', 200),
+                        ('composed 1 kHz rt 50, 2 busy', 1000)):
         v = row(out, label, 7)                        # ... and force_age mean, max (samples)
         assert v[0] == rate and v[1] > 0 and v[2] > 0 and 0 <= v[3] <= 1 and v[5] >= 0 and v[6] >= 0
+    goals = [line for line in out.splitlines() if line.strip().startswith('goal: ')]
+    assert any('separate 200 Hz, 2 busy' in g and 'with plant.rt_priority 50' in g for g in goals), goals
+    assert any('composed 1 kHz rt 50, 2 busy' in g and 'force_age_mean' in g for g in goals), goals
 
 
 @pytest.mark.ros

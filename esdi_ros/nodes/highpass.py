@@ -1,7 +1,7 @@
 """The ``highpass`` node: the filter eta' = -omega_h eta + omega_h y of eq. (22).
 
-Subscribes ``signal`` (std_msgs/Float64, y_k); for each sample publishes ``eta``
-(eta_k) and ``signal_hp`` (y_k - eta_k), then advances eta_{k+1} =
+Subscribes ``signal`` (std_msgs/Float64, y_k); for each sample publishes ``signal_hp``
+(y_k - eta_k) and ``eta`` (eta_k), then advances eta_{k+1} =
 :func:`esdi_ros.core.kernels.highpass_step` (exact for y held over h = 1/sample_rate).
 Parameters ``omega_h`` (rad/s), ``eta0`` (eta(0)) and the shared ``sample_rate``.
 """
@@ -35,8 +35,10 @@ class Highpass(runtime.EsdiNode):
     @guarded
     def on_signal(self, data: bytes):
         y, eta = read_float64(data), self.eta
-        self.eta_pub.publish(float64(eta))
+        # signal_hp first: it continues the step's chain (the controller); eta, which no
+        # node reads, goes out while the controller works (a publish is 20-150 us here)
         self.hp_pub.publish(float64(y - eta))
+        self.eta_pub.publish(float64(eta))
         self.eta = highpass_step(eta, y, self.decay)
         self.samples += 1
 
