@@ -51,7 +51,10 @@ their own, then every process still running gets SIGINT, after ``grace`` s (plus
 :data:`STOP_PER_NODE` s per node of the largest composed process) SIGTERM, after 2 s more SIGKILL -- first the processes without a ``stop_last`` node (each node
 waits until its messages are acknowledged, :func:`esdi_ros.nodes.runtime.wait_acked`),
 then, once they have exited, those with one (the recorder), which so receive every
-message the others sent (inside one process the container keeps that order).  If any
+message the others sent (inside one process the container keeps that order); a process
+whose nodes have all reported ``teardown`` (stopped, acknowledged) and that is still alive
+:data:`TEARDOWN_LIMIT` s later is stuck in Fast DDS's teardown: SIGKILL, and the run stays
+complete (:attr:`RunResult.teardown_killed`).  If any
 process exits before the plant has finished, or the plant fails, or the launcher gets
 Ctrl-C / SIGTERM, the same stop sequence runs at once; if the launcher itself is killed,
 each process gets SIGTERM from the kernel (PR_SET_PDEATHSIG).  When every process has
@@ -114,6 +117,13 @@ FASTDDS_PROFILE = '''<?xml version="1.0" encoding="UTF-8" ?>
 #: nodes takes time (a 64-robot fleet in one process, 257 nodes, took 30 s from SIGINT to its
 #: exit here, 2026-12-16)
 STOP_PER_NODE = 0.15
+#: s a process may spend in its DDS teardown (after its nodes' ``teardown`` status events:
+#: their messages are acknowledged, the bag is closed) before it is SIGKILLed, plus
+#: :data:`STOP_PER_NODE` per node, and its shared memory removed; the run stays complete.
+#: Fast DDS 2.14 can deadlock there when many processes leave at once
+#: (:func:`esdi_ros.nodes.runtime.release_ros`): a normal teardown takes ~0.5-1.5 s here;
+#: below the SIGINT grace, so such a process is not sent SIGTERM, which it cannot handle
+TEARDOWN_LIMIT = 3.0
 #: a composed process of more nodes than this is named by its first and last node in
 #: messages (a 64-robot fleet in one process has 257)
 SHOW_NODES = 8
@@ -190,6 +200,7 @@ class RunResult:
     log_tail: str = ''
     removed_shm: list = dc_field(default_factory=list)
     summaries: dict = dc_field(default_factory=dict)      # {robot namespace: its plant's summary}
+    teardown_killed: list = dc_field(default_factory=list)   # processes killed stuck in their DDS teardown
 
     @property
     def ok(self) -> bool:
@@ -584,7 +595,8 @@ class _Terminated(Exception):
 class StatusReader:
     """Reads the run's status file (one JSON object a line, appended by the nodes:
     :mod:`esdi_ros.nodes.status`) as it grows: the plant's latest ``progress``, its
-    ``summary``, each node's ``error`` and ``finished`` code."""
+    ``summary``, each node's ``error`` and ``finished`` code, and when (launcher's clock)
+    its process began its ``teardown``."""
 
     def __init__(self, path: Path):
         self.path = path
@@ -595,6 +607,7 @@ class StatusReader:
         self.summaries: dict = {}                  # {node: its summary}
         self.errors: dict = {}
         self.finished: dict = {}
+        self.teardown: dict = {}                   # {node: (its process's exit code to be, when seen)}
 
     def poll(self):
         try:
@@ -621,6 +634,8 @@ class StatusReader:
                 self.errors.setdefault(node, ev.get('message', ''))
             elif kind == 'finished':
                 self.finished[node] = ev.get('code', 0)
+            elif kind == 'teardown':
+                self.teardown.setdefault(node, (ev.get('code', 0), time.monotonic()))
 
 
 class Graph:
@@ -703,6 +718,7 @@ class Graph:
         self._self_ending = {x.key for x in self.specs if x.ends_itself}
         self._stop_last = {x.key for x in self.extra if x.stop_last}
         self.stop_log: dict = {}                            # {process: {signal name / 'exited': monotonic s}}
+        self.teardown_killed: list = []                     # processes killed stuck in their DDS teardown
 
     @property
     def summary(self):
@@ -871,7 +887,7 @@ class Graph:
         # a node that exited with an error while the others were stopped
         if code == 0:
             for n, p in self.procs.items():
-                if p.returncode not in (0, None) and not self._ended(n):
+                if p.returncode not in (0, None) and not self._ended(n) and not self._torn_down(n):
                     failed, message, code = self._failure(n, p.returncode, after_end=True)
                     break
             missing = [p for p in self.plants if p not in self.status.summaries]
@@ -881,7 +897,8 @@ class Graph:
         result = RunResult(code, self.run_dir, self.domain_id, failed, message, self.summary, dict(self.logs),
                            {n: p.pid for n, p in self.procs.items()}, {n: p.returncode for n, p in self.procs.items()},
                            _tail(self.logs[failed]) if failed else '', removed,
-                           {self.robot_of[p]: self.status.summaries[p] for p in self.plants if p in self.status.summaries})
+                           {self.robot_of[p]: self.status.summaries[p] for p in self.plants if p in self.status.summaries},
+                           list(self.teardown_killed))
         t0 = min((t for d in self.stop_log.values() for t in d.values()), default=0.0)
         self._write_run_json(exit_codes=result.exit_codes, returncode=code, failed=failed, message=message,
                              summary=self.summary, removed_shm=removed,
@@ -911,6 +928,12 @@ class Graph:
             text = f"{self.name_of(name)}{where} {'failed' if err and len(members) > 1 else how} {when}"
         return name, text + (f': {err}' if err else ''), 1
 
+    def _torn_down(self, process: str) -> bool:
+        """``process`` was killed in its DDS teardown after its nodes had stopped well
+        (:meth:`_kill_stuck_in_teardown`; their ``teardown`` events with code 0)."""
+        return process in self.teardown_killed and \
+            all(self.status.teardown.get(n, (1, 0))[0] == 0 for n in process.split('+'))
+
     def _ended(self, process: str) -> bool:
         """Every node of ``process`` has reported ``finished`` with code 0 (it is exiting
         by itself: a signal now could only race with the interpreter's exit)."""
@@ -924,8 +947,29 @@ class Graph:
                    if set(p.nodes) <= self._self_ending | set(self.plants) and p.name in self.procs]
         deadline = time.monotonic() + self.finish_timeout
         while waiting and time.monotonic() < deadline:
+            self._kill_stuck_in_teardown(waiting)
             waiting = [n for n in waiting if self.procs[n].poll() is None]
             time.sleep(0.05)
+
+    def _kill_stuck_in_teardown(self, names):
+        """SIGKILL the processes of ``names`` that have been in their DDS teardown for more
+        than :data:`TEARDOWN_LIMIT` s (plus :data:`STOP_PER_NODE` a node): their work is
+        done; note their shared-memory files for :meth:`_clean_shm`."""
+        self.status.poll()
+        now = time.monotonic()
+        for n in names:
+            p, nodes = self.procs[n], n.split('+')
+            seen = [self.status.teardown.get(m) for m in nodes]
+            if p.poll() is not None or n in self.teardown_killed or None in seen or \
+                    now - max(t for _, t in seen) < TEARDOWN_LIMIT + STOP_PER_NODE * len(nodes):
+                continue
+            self.shm[n] = self.shm.get(n, set()) | shm_files(p.pid)
+            try:
+                os.kill(p.pid, signal.SIGKILL)
+            except ProcessLookupError:
+                continue
+            self.teardown_killed.append(n)
+            self.stop_log.setdefault(n, {})['SIGKILL (teardown)'] = now
 
     # -- stop -------------------------------------------------------------------------------------------
     def stop(self):
@@ -970,6 +1014,7 @@ class Graph:
                 self.stop_log.setdefault(n, {})[signal.Signals(sig).name] = time.monotonic()
             deadline = time.monotonic() + wait
             while time.monotonic() < deadline and any(p.poll() is None for p in alive.values()):
+                self._kill_stuck_in_teardown(alive)
                 for n, p in alive.items():
                     if p.poll() is not None:
                         self.stop_log[n].setdefault('exited', time.monotonic())

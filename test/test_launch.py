@@ -328,3 +328,66 @@ def test_kill_and_clean_removes_what_a_killed_process_owned(config_dir, tmp_path
     assert p.returncode == -signal.SIGKILL
     assert not [f for f in owned if os.path.exists(f)] and set(removed) <= owned
     assert [f for f in removed if f.endswith('_el') and 'port' not in f]
+
+
+RELEASE = '''
+import os, signal, sys, threading, time
+from esdi_ros import launch
+from esdi_ros.nodes import runtime
+from esdi_ros.nodes.highpass import Highpass
+from esdi_ros.nodes.sensor import Sensor
+classes = [Sensor, Highpass][:int(sys.argv[2])]
+held = []
+
+def look_then_stop():                       # once the participant exists: SIGINT to this process
+    deadline = time.monotonic() + 60
+    while len(launch.shm_files(os.getpid())) < 2 and time.monotonic() < deadline:
+        time.sleep(0.1)
+    held.append(len(launch.shm_files(os.getpid())))
+    os.kill(os.getpid(), signal.SIGINT)
+
+threading.Thread(target=look_then_stop, daemon=True).start()
+code = runtime.run_nodes(classes, ['node', '--ros-args', '--params-file', sys.argv[1]])
+print(code, held[0], len(launch.shm_files(os.getpid())))
+'''
+
+
+@pytest.mark.ros
+@pytest.mark.parametrize('nodes', [1, 2])
+def test_a_node_process_releases_its_dds_participant_before_it_exits(config_dir, tmp_path, nodes):
+    """run_nodes destroys rclpy's context (and the Fast DDS participant with its shared
+    memory) before it returns, not Fast DDS's static destructor at the process's exit,
+    which deadlocked in 1 of 4 stops of 16 robot processes (runtime.release_ros)."""
+    params = scenario.load(config_dir / 'fig4_disk_a1.yaml').write_params_file(tmp_path / 'params.yaml')
+    r = subprocess.run([sys.executable, '-c', RELEASE, str(params), str(nodes)], capture_output=True, text=True,
+                       timeout=120)
+    code, held, left = map(int, r.stdout.split())
+    assert (code, r.returncode) == (0, 0), r.stderr
+    assert held >= 2 and left == 0, (held, left)    # the segment and its lock, then none
+
+
+@pytest.mark.ros
+def test_a_process_stuck_in_its_dds_teardown_is_killed_and_the_run_is_complete(config_dir, tmp_path):
+    """A process whose nodes have stopped (messages acknowledged) but that does not get
+    out of Fast DDS's teardown (its deadlock, simulated: the controller's process blocks
+    after its ``teardown`` event, deaf to SIGINT and SIGTERM) is SIGKILLed after
+    launch.TEARDOWN_LIMIT s, its shared memory removed, and the run -- the bag recorded
+    last -- is complete, with one warning line."""
+    from esdi_ros.core import recording
+    from esdi_ros.nodes import runtime
+    bag = tmp_path / 'bag'
+    r = subprocess.run(ESDI + ['run', str(config_dir / 'fig4_disk_a1.yaml'), '--duration', '1', '--bag', str(bag),
+                               '--run-dir', str(tmp_path / 'run'), '--no-progress'],
+                       capture_output=True, text=True, timeout=180, env={**os.environ, runtime.TEARDOWN_HANG_ENV: 'controller'})
+    assert r.returncode == 0, r.stderr
+    warning = [x for x in r.stderr.splitlines() if 'warning' in x and 'teardown' in x]
+    assert len(warning) == 1 and "process 'controller'" in warning[0] and 'the run is complete' in warning[0], r.stderr
+    info = json.loads((tmp_path / 'run' / 'run.json').read_text())
+    assert info['exit_codes']['controller'] == -9 and info['failed'] is None
+    assert all(code == 0 for n, code in info['exit_codes'].items() if n != 'controller'), info['exit_codes']
+    stop = info['stop']['controller']
+    assert 'SIGKILL (teardown)' in stop and 'SIGTERM' not in stop, stop
+    assert info['removed_shm'] and not [f for f in info['removed_shm'] if os.path.exists(f)]
+    assert not [pid for pid in info['pids'].values() if _alive(pid)]
+    run = recording.read_run(bag)
+    assert {rel: len(run[rel]) for rel in ('position', 'force')} == {'position': 200, 'force': 200}   # every step

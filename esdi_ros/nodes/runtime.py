@@ -13,6 +13,7 @@ or stopped, 1 failed at run time, 2 bad parameters or command line (one line
 from __future__ import annotations
 
 import contextlib
+import faulthandler
 import os
 import signal
 import sys
@@ -53,6 +54,16 @@ END_ENV = status.END_ENV
 #: callback (``spin_once`` in a Python loop: a sixth of a 65-node process's time went to
 #: that loop and to the executor's per-call context check)
 END_CHECK_PERIOD = 0.2
+#: s a process may spend in Fast DDS's teardown (destroying its nodes and its participant,
+#: after the ``teardown`` status event) before it ends itself, with its threads' tracebacks
+#: on stderr and exit code 1 (``faulthandler``): a node started by hand that hits the
+#: deadlock of :func:`release_ros` does not hang for ever (the launcher does not wait this
+#: long: ``launch.TEARDOWN_LIMIT``); plus this much per node (257 nodes took 30 s to stop)
+TEARDOWN_EXIT = 30.0
+TEARDOWN_EXIT_PER_NODE = 0.2
+#: a node's name here: its process blocks after its ``teardown`` event as if Fast DDS had
+#: deadlocked (deaf to SIGINT / SIGTERM; test_launch.py checks that the launcher kills it)
+TEARDOWN_HANG_ENV = 'ESDI_TEST_TEARDOWN_HANG'
 
 
 class _Wake:
@@ -185,16 +196,36 @@ def init_stoppable(argv) -> threading.Event:
     return stop
 
 
+def release_ros(executor=None):
+    """Shut rclpy down and destroy its context -- and so the process's Fast DDS participant
+    and its shared memory -- now, while the interpreter runs (``executor``: shut it down
+    first; the context goes once nothing uses it any more, e.g. when the caller drops its
+    executor), not in Fast DDS's static destructor at the process's exit
+    (``~DomainParticipantFactory``), where nothing watches it.  Fast DDS 2.14's teardown can
+    deadlock with its own discovery threads when the graph's other processes leave at the
+    same moment (16 robot processes stopped together: 1 stop in 4 hung; gdb, 2026-12-16: the
+    main thread in ``DomainParticipantImpl::disable`` -> ``set_listener`` waiting for a
+    listener that a ``dds.udp`` thread holds in ``onWriterDiscovery``, blocked on a mutex;
+    or in ``ResourceEvent::unregister_timer`` while deleting a DataReader, as Fast-DDS issue
+    6193): :func:`run_nodes` announces it (``teardown`` status event; the launcher kills a
+    process stuck there, ``launch.TEARDOWN_LIMIT``) and watches it (:data:`TEARDOWN_EXIT`)."""
+    if executor is not None:
+        executor.shutdown()
+    rclpy.try_shutdown()
+    rclpy.get_default_context().destroy()
+
+
 @contextlib.contextmanager
 def stoppable(argv):
-    """:func:`init_stoppable` as a context manager (the recorder, the replay): SIGINT and
-    SIGTERM set the yielded Event, so the queued messages can still be recorded or the
-    publishers acknowledged; rclpy is shut down at the end."""
+    """:func:`init_stoppable` as a context manager (the replay): SIGINT and SIGTERM set the
+    yielded Event, so the publishers can still be acknowledged; at the end rclpy is shut
+    down and its context released (:func:`release_ros`: destroyed once the caller's
+    executor is gone)."""
     stop = init_stoppable(argv)
     try:
         yield stop
     finally:
-        rclpy.try_shutdown()
+        release_ros()
 
 
 def wait_acked(node, timeout: float = STOP_ACK_TIMEOUT) -> list:
@@ -297,7 +328,7 @@ def run_nodes(classes, args=None, label: str | None = None, namespaces=None) -> 
     except Exception as err:                   # rcl's argument / params-file parser
         print(f'{label}: error: bad command line: {" ".join(str(err).split())}', file=sys.stderr)
         return 2
-    nodes, code = [], 0
+    nodes, code, executor = [], 0, None
     try:
         for cls, ns in zip(classes, namespaces or [None] * len(classes)):
             try:
@@ -375,8 +406,19 @@ def run_nodes(classes, args=None, label: str | None = None, namespaces=None) -> 
                 c = close()
                 if c:
                     code = max(code, c)
+        # the work is done (acknowledged, the bag closed): what is left is Fast DDS's teardown,
+        # which can deadlock (release_ros); the launcher may kill a process stuck there
+        for node in nodes:
+            status.emit('teardown', status_name(node), code=code)
+        faulthandler.dump_traceback_later(TEARDOWN_EXIT + TEARDOWN_EXIT_PER_NODE * len(nodes), exit=True)
+        if os.environ.get(TEARDOWN_HANG_ENV) in [status_name(n) for n in nodes]:
+            while True:                          # the test's stand-in for Fast DDS's deadlock
+                time.sleep(1.0)
+        for node in nodes:
             node.destroy_node()
-        rclpy.try_shutdown()
+        local = None                              # it holds the executor
+        release_ros(executor)
+        faulthandler.cancel_dump_traceback_later()
     return code
 
 

@@ -11,7 +11,10 @@ Events (every one has ``event``, ``node`` -- the node's name -- and ``pid``):
               ``real_time_factor``;
 ``summary``   the plant, at the end: ``summary`` (the plant's summary dict);
 ``error``     a node that fails: ``message`` (one line, what the node's log says too);
-``finished``  a node that has ended by itself: ``code`` (0 done, 1 failed, 2 bad parameters).
+``finished``  a node that has ended by itself: ``code`` (0 done, 1 failed, 2 bad parameters);
+``teardown``  every node of a process that has stopped -- its messages acknowledged, its
+              files closed -- and now destroys its nodes and DDS participant: ``code``
+              (the process's exit code to be; the launcher kills a process stuck there).
 
 The human-readable lines stay in the logs; the launcher reads only this file.
 """
