@@ -386,7 +386,7 @@ def test_a_process_stuck_in_its_dds_teardown_is_killed_and_the_run_is_complete(c
     assert info['exit_codes']['controller'] == -9 and info['failed'] is None
     assert all(code == 0 for n, code in info['exit_codes'].items() if n != 'controller'), info['exit_codes']
     stop = info['stop']['controller']
-    assert 'SIGKILL (teardown)' in stop and 'SIGTERM' not in stop, stop
+    assert 'SIGKILL (teardown)' in stop and 'SIGKILL' not in stop, stop   # before the stop sequence's own SIGKILL
     assert info['removed_shm'] and not [f for f in info['removed_shm'] if os.path.exists(f)]
     assert not [pid for pid in info['pids'].values() if _alive(pid)]
     run = recording.read_run(bag)
