@@ -54,7 +54,8 @@ then, once they have exited, those with one (the recorder), which so receive eve
 message the others sent (inside one process the container keeps that order); a process
 whose nodes have all reported ``teardown`` (stopped, acknowledged) and that is still alive
 :data:`TEARDOWN_LIMIT` s later is stuck in Fast DDS's teardown: SIGKILL, and the run stays
-complete (:attr:`RunResult.teardown_killed`).  If any
+complete (:attr:`RunResult.teardown_killed`; also for a process the stop sequence
+kills after such events).  If any
 process exits before the plant has finished, or the plant fails, or the launcher gets
 Ctrl-C / SIGTERM, the same stop sequence runs at once; if the launcher itself is killed,
 each process gets SIGTERM from the kernel (PR_SET_PDEATHSIG).  When every process has
@@ -121,8 +122,9 @@ STOP_PER_NODE = 0.15
 #: their messages are acknowledged, the bag is closed) before it is SIGKILLed, plus
 #: :data:`STOP_PER_NODE` per node, and its shared memory removed; the run stays complete.
 #: Fast DDS 2.14 can deadlock there when many processes leave at once
-#: (:func:`esdi_ros.nodes.runtime.release_ros`): a normal teardown takes ~0.5-1.5 s here;
-#: below the SIGINT grace, so such a process is not sent SIGTERM, which it cannot handle
+#: (:func:`esdi_ros.nodes.runtime.release_ros`): a normal teardown takes ~0.5-1.5 s here.
+#: A process killed by the stop sequence itself after a clean ``teardown`` event counts
+#: the same (its event may come late: the acknowledgements and the recorder's drain first)
 TEARDOWN_LIMIT = 3.0
 #: a composed process of more nodes than this is named by its first and last node in
 #: messages (a 64-robot fleet in one process has 257)
@@ -718,7 +720,7 @@ class Graph:
         self._self_ending = {x.key for x in self.specs if x.ends_itself}
         self._stop_last = {x.key for x in self.extra if x.stop_last}
         self.stop_log: dict = {}                            # {process: {signal name / 'exited': monotonic s}}
-        self.teardown_killed: list = []                     # processes killed stuck in their DDS teardown
+        self._teardown_kills: set = set()                   # processes _kill_stuck_in_teardown killed
 
     @property
     def summary(self):
@@ -898,7 +900,7 @@ class Graph:
                            {n: p.pid for n, p in self.procs.items()}, {n: p.returncode for n, p in self.procs.items()},
                            _tail(self.logs[failed]) if failed else '', removed,
                            {self.robot_of[p]: self.status.summaries[p] for p in self.plants if p in self.status.summaries},
-                           list(self.teardown_killed))
+                           [n for n in self.procs if self._torn_down(n)])
         t0 = min((t for d in self.stop_log.values() for t in d.values()), default=0.0)
         self._write_run_json(exit_codes=result.exit_codes, returncode=code, failed=failed, message=message,
                              summary=self.summary, removed_shm=removed,
@@ -929,9 +931,11 @@ class Graph:
         return name, text + (f': {err}' if err else ''), 1
 
     def _torn_down(self, process: str) -> bool:
-        """``process`` was killed in its DDS teardown after its nodes had stopped well
-        (:meth:`_kill_stuck_in_teardown`; their ``teardown`` events with code 0)."""
-        return process in self.teardown_killed and \
+        """``process`` was killed (by :meth:`_kill_stuck_in_teardown` or the stop sequence)
+        in its DDS teardown, after its nodes had stopped well (every node's ``teardown``
+        event with code 0)."""
+        rc = self.procs[process].returncode
+        return rc is not None and rc < 0 and \
             all(self.status.teardown.get(n, (1, 0))[0] == 0 for n in process.split('+'))
 
     def _ended(self, process: str) -> bool:
@@ -960,7 +964,7 @@ class Graph:
         for n in names:
             p, nodes = self.procs[n], n.split('+')
             seen = [self.status.teardown.get(m) for m in nodes]
-            if p.poll() is not None or n in self.teardown_killed or None in seen or \
+            if p.poll() is not None or n in self._teardown_kills or None in seen or \
                     now - max(t for _, t in seen) < TEARDOWN_LIMIT + STOP_PER_NODE * len(nodes):
                 continue
             self.shm[n] = self.shm.get(n, set()) | shm_files(p.pid)
@@ -968,7 +972,7 @@ class Graph:
                 os.kill(p.pid, signal.SIGKILL)
             except ProcessLookupError:
                 continue
-            self.teardown_killed.append(n)
+            self._teardown_kills.add(n)
             self.stop_log.setdefault(n, {})['SIGKILL (teardown)'] = now
 
     # -- stop -------------------------------------------------------------------------------------------

@@ -197,11 +197,12 @@ def init_stoppable(argv) -> threading.Event:
 
 
 def release_ros(executor=None):
-    """Shut rclpy down and destroy its context -- and so the process's Fast DDS participant
-    and its shared memory -- now, while the interpreter runs (``executor``: shut it down
-    first; the context goes once nothing uses it any more, e.g. when the caller drops its
-    executor), not in Fast DDS's static destructor at the process's exit
-    (``~DomainParticipantFactory``), where nothing watches it.  Fast DDS 2.14's teardown can
+    """Release the process's Fast DDS participant and its shared memory now, while the
+    interpreter runs: shut ``executor`` down (it holds its nodes' handles: the participant
+    goes with the last node's; a composed process's executor, kept by the intra-process
+    delivery, otherwise lived until the exit), shut rclpy down and destroy its context --
+    not in Fast DDS's static destructor at the process's exit (``~DomainParticipantFactory``),
+    where nothing watches it.  Fast DDS 2.14's teardown can
     deadlock with its own discovery threads when the graph's other processes leave at the
     same moment (16 robot processes stopped together: 1 stop in 4 hung; gdb, 2026-12-16: the
     main thread in ``DomainParticipantImpl::disable`` -> ``set_listener`` waiting for a
@@ -211,8 +212,9 @@ def release_ros(executor=None):
     process stuck there, ``launch.TEARDOWN_LIMIT``) and watches it (:data:`TEARDOWN_EXIT`)."""
     if executor is not None:
         executor.shutdown()
+    context = rclpy.get_default_context()         # try_shutdown replaces the default context
     rclpy.try_shutdown()
-    rclpy.get_default_context().destroy()
+    context.destroy()
 
 
 @contextlib.contextmanager
@@ -338,6 +340,7 @@ def run_nodes(classes, args=None, label: str | None = None, namespaces=None) -> 
                 print(f'{name}: error: {err}', file=sys.stderr)
                 status.emit('error', name, message=str(err))
                 status.emit('finished', name, code=2)
+                code = 2
                 return 2
         executor = make_executor()
         for node in nodes:
@@ -400,6 +403,8 @@ def run_nodes(classes, args=None, label: str | None = None, namespaces=None) -> 
             for node in last:
                 node.drain(executor)
     finally:
+        if sys.exc_info()[0] is not None:        # an exception leaves run_nodes: not a clean stop
+            code = max(code, 1)
         for node in nodes:
             close = getattr(node, 'close', None)
             if close is not None:
@@ -410,16 +415,30 @@ def run_nodes(classes, args=None, label: str | None = None, namespaces=None) -> 
         # which can deadlock (release_ros); the launcher may kill a process stuck there
         for node in nodes:
             status.emit('teardown', status_name(node), code=code)
-        faulthandler.dump_traceback_later(TEARDOWN_EXIT + TEARDOWN_EXIT_PER_NODE * len(nodes), exit=True)
-        if os.environ.get(TEARDOWN_HANG_ENV) in [status_name(n) for n in nodes]:
-            while True:                          # the test's stand-in for Fast DDS's deadlock
-                time.sleep(1.0)
-        for node in nodes:
-            node.destroy_node()
-        local = None                              # it holds the executor
-        release_ros(executor)
-        faulthandler.cancel_dump_traceback_later()
+        watched = _watch_teardown(len(nodes))
+        try:
+            if os.environ.get(TEARDOWN_HANG_ENV) in [status_name(n) for n in nodes]:
+                while True:                      # the test's stand-in for Fast DDS's deadlock
+                    time.sleep(1.0)
+            for node in nodes:
+                node.destroy_node()
+            local = None                          # it holds the executor
+            release_ros(executor)
+        finally:
+            if watched:
+                faulthandler.cancel_dump_traceback_later()
     return code
+
+
+def _watch_teardown(nodes: int) -> bool:
+    """Arm faulthandler's exit after :data:`TEARDOWN_EXIT` s (+ per node) on the process's
+    own stderr; False where there is none to write to (the teardown is then not watched)."""
+    try:
+        faulthandler.dump_traceback_later(TEARDOWN_EXIT + TEARDOWN_EXIT_PER_NODE * nodes, exit=True,
+                                          file=sys.__stderr__)
+    except (AttributeError, ValueError, OSError, RuntimeError):   # no usable fd 2
+        return False
+    return True
 
 
 def _report_bug(err: BaseException, name: str):
