@@ -413,11 +413,12 @@ def run_nodes(classes, args=None, label: str | None = None, namespaces=None) -> 
                     code = max(code, c)
         # the work is done (acknowledged, the bag closed): what is left is Fast DDS's teardown,
         # which can deadlock (release_ros); the launcher may kill a process stuck there
-        for node in nodes:
-            status.emit('teardown', status_name(node), code=code)
+        names = [status_name(node) for node in nodes]
+        for name in names:
+            status.emit('teardown', name, code=code)
         watched = _watch_teardown(len(nodes))
         try:
-            if os.environ.get(TEARDOWN_HANG_ENV) in [status_name(n) for n in nodes]:
+            if os.environ.get(TEARDOWN_HANG_ENV) in names:
                 while True:                      # the test's stand-in for Fast DDS's deadlock
                     time.sleep(1.0)
             for node in nodes:
