@@ -43,7 +43,7 @@ Every process uses the nodes' executor (EventsExecutor, ``spin_until_future_comp
 with a timeout; ESDI_EXECUTOR=single: SingleThreadedExecutor) and QoS (reliable, volatile, keep last
 10000), the domain $ROS_DOMAIN_ID if set (else one free domain for the whole run) and
 esdi run's Fast DDS profile (50 ms heartbeats).  Rates count from step 0 to the last
-step (start-up excluded).  Tiny run: ``--steps 200 --repeat 1 --realtime 1``.
+step (start-up excluded).  Tiny run (test_bench.py): ``--steps 200 --repeat 1 --realtime 0.3``.
 
     .venv/bin/python bench/graph.py [--steps 4000] [--repeat 2] [--realtime 10]
 """

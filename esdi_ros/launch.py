@@ -823,8 +823,8 @@ class Graph:
         """(None, None) while a plant runs and none failed; else (its key, exit code): the
         first plant that failed, or (the last plant, 0) once every plant is done."""
         if not self.plants:             # --only without a plant: done when every local process ended well
-            codes = [p.poll() for p in self.procs.values()]
-            return ('', 0) if all(c == 0 for c in codes) else (None, None)
+            done = [p.poll() == 0 or (p.returncode is not None and self._torn_down(n)) for n, p in self.procs.items()]
+            return ('', 0) if all(done) else (None, None)
         rcs = {p: self._plant_done(p) for p in self.plants}
         failed = [(p, rc) for p, rc in rcs.items() if rc not in (None, 0)]
         if failed:
@@ -859,8 +859,11 @@ class Graph:
                         node = plant if plant in self.status.finished else None
                         failed, message, code = self._failure(self.process_of[plant], plant_rc, node=node)
                     break
+                # a process stuck in its DDS teardown while the run goes on (--only without the
+                # plant: the nodes here end themselves when /clock reaches t_N) is killed here
+                self._kill_stuck_in_teardown([n for n in self.procs if n not in self.plant_processes])
                 dead = [(n, p.returncode) for n, p in self.procs.items()
-                        if n not in self.plant_processes and p.poll() is not None
+                        if n not in self.plant_processes and p.poll() is not None and not self._torn_down(n)
                         and not (p.returncode == 0 and set(n.split('+')) <= self._self_ending)]
                 if dead:
                     failed, message, code = self._failure(*dead[0])

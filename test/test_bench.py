@@ -87,7 +87,7 @@ def test_recorder_bench():
 @pytest.mark.ros
 @pytest.mark.slow
 def test_graph_bench():
-    out = run_bench('graph.py', '--steps', 200, '--repeat', 1, '--realtime', 1)
+    out = run_bench('graph.py', '--steps', 200, '--repeat', 1, '--realtime', 0.3)
     assert f'ROS_DOMAIN_ID {os.environ["ROS_DOMAIN_ID"]}' in out
     assert 'ratio to ring' in out and 'ratio to 1-process' in out
     lock = {k: row(out, k, 3) for k in ('bare 4-process ring', 'bare 1-process graph', 'graph separate',

@@ -201,14 +201,15 @@ def test_recorder_default_topics_per_graph():
 # --- through the node graph ------------------------------------------------------------------
 
 def _record_ros(name, d):
-    """a07 through `esdi run --bag` (the command line), a04 through the launcher's API."""
+    """a07 through `esdi run --bag --compose single` (the command line; the longest run of
+    this file, 15 000 steps), a04 through the launcher's API, one process per node."""
     from esdi_ros import launch
     from esdi_ros.commands.bag import recorder_node
     cfg, duration = CASES[name]
     domain = str(launch.choose_domain_id(env={}))
     if name == 'a07':
         r = subprocess.run([str(BIN / 'esdi'), 'run', str(CONFIG / cfg), '--set', RATE, '--duration', str(duration),
-                            '--bag', str(d / 'ros'), '--no-progress', '--domain-id', domain],
+                            '--bag', str(d / 'ros'), '--no-progress', '--domain-id', domain, '--compose', 'single'],
                            capture_output=True, text=True, timeout=300)
         assert r.returncode == 0, r.stderr
         return r.stdout

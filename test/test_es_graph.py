@@ -35,7 +35,9 @@ FLOATS = ('signal', 'eta', 'signal_hp', 'theta', 'theta_hat', 'amplitude')
 
 def run_graph(tmp_path, name, duration, mode=None, sets=()):
     """Run the classical graph with the probe below (which the plant waits for and which
-    ends itself once it has every sample, so no publisher is stopped before delivering)."""
+    ends itself once it has every sample, so no publisher is stopped before delivering).
+    The graph's nodes are composed into one process (the probe runs alone): test_compose.py
+    shows that every composition gives the separate graph's bits, and these runs are long."""
     sc = scenario.load(CONFIG / name, RATE + [f'siso_plant.duration={duration}', *sets])
     if mode:
         sc = sc.with_values('siso_plant', mode=mode)
@@ -44,7 +46,7 @@ def run_graph(tmp_path, name, duration, mode=None, sets=()):
                             params={'steps': sc.steps, 'out': str(out)}, wait=True, ends_itself=True)
     # a domain of its own (free ports), not the session's: no other run can be heard
     domain = launch.choose_domain_id(env={})
-    res = launch.Graph(sc, [probe], run_dir=tmp_path / 'run', domain_id=domain, progress=False).run()
+    res = launch.Graph(sc, [probe], run_dir=tmp_path / 'run', domain_id=domain, progress=False, compose='single').run()
     res.check()
     with np.load(out) as z:
         return sc, res, dict(z)

@@ -19,12 +19,14 @@ PROBE = Path(__file__).with_name('graph_probe.py')
 TRAP_A05 = np.array([-1.9296, 1.9296])
 
 
-def run_probed(sc, tmp_path, tag='run'):
-    """Run the graph of ``sc`` with the probe; (RunResult, {topic: array})."""
+def run_probed(sc, tmp_path, tag='run', compose=None):
+    """Run the graph of ``sc`` with the probe; (RunResult, {topic: array}).  ``compose``:
+    the launcher's (the probe always runs alone); the long outcome runs below compose the
+    graph into one process, which test_compose.py shows gives the separate graph's bits."""
     out = tmp_path / f'{tag}.npz'
     probe = launch.NodeSpec('probe', argv=(sys.executable, str(PROBE)),
                             params={'steps': sc.steps, 'out': str(out)}, ends_itself=True)
-    res = launch.run_graph(sc, [probe], run_dir=tmp_path / tag, progress=False)
+    res = launch.run_graph(sc, [probe], run_dir=tmp_path / tag, progress=False, compose=compose)
     assert res.ok, f'{res.message}\n{res.log_tail}'
     assert res.exit_codes == {n: 0 for n in res.exit_codes}
     return res, dict(np.load(out))
@@ -63,7 +65,7 @@ def test_fig4_a1_reaches_the_source(config_dir, tmp_path):
     with esdi simulate the centre of the last dither period is 0.010 m from the origin at
     40 s and stays within 0.025 m of it from 38 s to 200 s (radius 0.996 m); 0.05 m decides."""
     sc = scenario.load(config_dir / 'fig4_disk_a1.yaml', ['plant.duration=40.0'])
-    res, d = run_probed(sc, tmp_path)
+    res, d = run_probed(sc, tmp_path, compose='single')
     assert_complete(d, sc)
     assert_equals_simulate(res, d, sc)
     centre, radius = last_period(d['position'], sc)
@@ -76,7 +78,7 @@ def test_fig4_a05_is_trapped(config_dir, tmp_path):
     esdi simulate the centre of the last dither period stays within 0.017 m of its 200-s
     value (-1.9296, 1.9296) from 30 s on (within 0.067 m from 25 s), 2.7 m from the source."""
     sc = scenario.load(config_dir / 'fig4_disk_a05.yaml', ['plant.duration=30.0'])
-    res, d = run_probed(sc, tmp_path)
+    res, d = run_probed(sc, tmp_path, compose='single')
     assert_complete(d, sc)
     assert_equals_simulate(res, d, sc)
     centre, radius = last_period(d['position'], sc)

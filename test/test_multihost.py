@@ -155,3 +155,36 @@ def _read(path) -> str:
         return path.read_text()
     except OSError:
         return ''
+
+
+def test_the_half_without_the_plant_kills_a_process_stuck_in_its_teardown(tmp_path):
+    """Both halves on this host; the controller's process of the half without the plant
+    blocks after its ``teardown`` event as if Fast DDS had deadlocked (test hook
+    ESDI_TEST_TEARDOWN_HANG): that half's launcher SIGKILLs it launch.TEARDOWN_LIMIT s
+    later (not its 30 s faulthandler exit) and exits 0 with one warning line."""
+    import json
+    import time
+    from esdi_ros.nodes import runtime
+    domain = os.environ['ROS_DOMAIN_ID']
+    common = [*ESDI, 'run', str(FIG4), '--duration', '1', '--no-progress', '--domain-id', domain]
+    b = subprocess.Popen([*common, '--only', 'highpass,controller', '--run-dir', str(tmp_path / 'b')],
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                         env={**os.environ, runtime.TEARDOWN_HANG_ENV: 'controller'})
+    try:
+        a = subprocess.run([*common, '--only', 'plant,sensor', '--compose', 'single'], capture_output=True,
+                           text=True, timeout=120)
+        t0 = time.monotonic()
+        out, err = b.communicate(timeout=60)
+        waited = time.monotonic() - t0
+    finally:
+        if b.poll() is None:
+            b.kill()
+            b.wait(30)
+    assert a.returncode == 0, a.stderr
+    assert b.returncode == 0, err
+    warning = [x for x in err.splitlines() if 'warning' in x and 'teardown' in x]
+    assert len(warning) == 1 and "process 'controller'" in warning[0], err
+    info = json.loads((tmp_path / 'b' / 'run.json').read_text())
+    assert info['exit_codes'] == {'highpass': 0, 'controller': -9} and info['failed'] is None, info
+    assert 'SIGKILL (teardown)' in info['stop']['controller'], info['stop']
+    assert waited < runtime.TEARDOWN_EXIT, waited           # killed by the launcher, not by faulthandler

@@ -324,15 +324,20 @@ def test_fresh_venv_pip_install_records_a_bag(tmp_path):
     pinned by constraints.txt; the machine's pip cache and wheel directories serve the
     files): the console scripts, the data files and every dependency are installed, and
     `esdi run --bag` from that venv records a 1 s run (on this session's ROS domain, on this
-    machine) that `esdi check` passes.  Slow: about 10 minutes on this 2-core machine under a
-    load average of 11-13 (venv 50 s, ROS wheels 160 s, the package and its dependencies
-    205 s -- unpacking ~150 wheels --, `esdi run` 150 s with cold imports, check 20 s)."""
+    machine) that `esdi check` passes.  Slow: ~80 s on this 2-core machine when quiet (venv
+    6-10 s, ROS wheels 17-24 s, the package and its dependencies 26-37 s -- unpacking ~150
+    wheels --, `esdi run` with its first imports ~17 s); about 10 minutes under a load
+    average of 11-13."""
     src = tmp_path / 'src'
     _copy_package(src)                                   # the build writes build/ and *.egg-info there
     venv = tmp_path / 'venv'
     _run([sys.executable, '-m', 'venv', venv], 120)
     py, bin_ = venv / 'bin' / 'python', venv / 'bin'
-    env = {k: v for k, v in os.environ.items() if k not in ('PYTHONPATH', 'VIRTUAL_ENV', 'AMENT_PREFIX_PATH')}
+    # Python writes its bytecode caches as on a user's machine (this machine's environment
+    # sets PYTHONDONTWRITEBYTECODE: with it and pip's --no-compile every process of the run
+    # compiled numpy, rclpy, scipy and matplotlib from source, 35 s for a 1 s run)
+    env = {k: v for k, v in os.environ.items()
+           if k not in ('PYTHONPATH', 'VIRTUAL_ENV', 'AMENT_PREFIX_PATH', 'PYTHONDONTWRITEBYTECODE')}
     env.update(PATH=f'{bin_}:{env["PATH"]}', ROS_DOMAIN_ID=os.environ['ROS_DOMAIN_ID'],
                ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST', MPLBACKEND='Agg')
     pip = [py, '-m', 'pip', 'install', '--quiet', '--disable-pip-version-check', '--no-compile', '-c',

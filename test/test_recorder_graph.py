@@ -22,7 +22,8 @@ CASES = {'a1': ('fig4_disk_a1.yaml', 40.0, 'converged'), 'a05': ('fig4_disk_a05.
 
 
 def _record(name, tmp_path_factory):
-    """a1 through ``esdi run --bag`` (the command line), a05 through the launcher's API."""
+    """a1 through ``esdi run --bag --compose single`` (the command line, as ``make demo``),
+    a05 through the launcher's API, one process per node."""
     from esdi_ros import launch
     from esdi_ros.commands.bag import recorder_node
     cfg, horizon, expect = CASES[name]
@@ -30,7 +31,7 @@ def _record(name, tmp_path_factory):
     sc = scenario.load(ROOT / 'config' / cfg, [f'plant.duration={horizon!r}'])
     if name == 'a1':
         cmd = [str(BIN / 'esdi'), 'run', str(ROOT / 'config' / cfg), '--duration', str(horizon), '--bag',
-               str(d / 'ros'), '--no-progress']
+               str(d / 'ros'), '--no-progress', '--compose', 'single']
         r = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
         assert r.returncode == 0, r.stderr
         # the check's summary and the plot next to the bag

@@ -93,8 +93,11 @@ def test_run_with_field_map_records_map_plant_path_and_controller_dither(tmp_pat
     from nav_msgs.msg import OccupancyGrid, Path
     from visualization_msgs.msg import Marker
     path = tmp_path / 'fig4'
+    # composed into one process, field_map and recorder included (test_path_and_marker_... below
+    # runs them separate): 20 s of Fig. 4 are 4000 steps
     code = cli.main(['run', str(CONFIG / 'fig4_disk_a1.yaml'), '--duration', '20', '--field-map', '--bag',
-                     str(path), '--no-progress', '--domain-id', str(launch.choose_domain_id(env={}))])
+                     str(path), '--no-progress', '--compose', 'single',
+                     '--domain-id', str(launch.choose_domain_id(env={}))])
     out = capsys.readouterr().out
     assert code == 0, out
     r = bag.BagReader(path)
