@@ -54,8 +54,9 @@ then, once they have exited, those with one (the recorder), which so receive eve
 message the others sent (inside one process the container keeps that order); a process
 whose nodes have all reported ``teardown`` (stopped, acknowledged) and that is still alive
 :data:`TEARDOWN_LIMIT` s later is stuck in Fast DDS's teardown: SIGKILL, and the run stays
-complete (:attr:`RunResult.teardown_killed`; also for a process the stop sequence
-kills after such events).  If any
+complete if their events had code 0 (:attr:`RunResult.teardown_killed`; also for a process
+the stop sequence kills after such events, and, while the run goes on, for a process of
+``ends_itself`` nodes, such as those of ``--only`` without the plant).  If any
 process exits before the plant has finished, or the plant fails, or the launcher gets
 Ctrl-C / SIGTERM, the same stop sequence runs at once; if the launcher itself is killed,
 each process gets SIGTERM from the kernel (PR_SET_PDEATHSIG).  When every process has
@@ -823,7 +824,7 @@ class Graph:
         """(None, None) while a plant runs and none failed; else (its key, exit code): the
         first plant that failed, or (the last plant, 0) once every plant is done."""
         if not self.plants:             # --only without a plant: done when every local process ended well
-            done = [p.poll() == 0 or (p.returncode is not None and self._torn_down(n)) for n, p in self.procs.items()]
+            done = [p.poll() == 0 or self._torn_down(n) for n, p in self.procs.items()]
             return ('', 0) if all(done) else (None, None)
         rcs = {p: self._plant_done(p) for p in self.plants}
         failed = [(p, rc) for p, rc in rcs.items() if rc not in (None, 0)]
@@ -859,12 +860,13 @@ class Graph:
                         node = plant if plant in self.status.finished else None
                         failed, message, code = self._failure(self.process_of[plant], plant_rc, node=node)
                     break
-                # a process stuck in its DDS teardown while the run goes on (--only without the
-                # plant: the nodes here end themselves when /clock reaches t_N) is killed here
-                self._kill_stuck_in_teardown([n for n in self.procs if n not in self.plant_processes])
+                # a process of nodes that end themselves (--only without the plant: at t_N) stuck
+                # in its DDS teardown while the run goes on is killed here, and is not dead
+                self._kill_stuck_in_teardown([n for n in self.procs if n not in self.plant_processes
+                                              and set(n.split('+')) <= self._self_ending])
                 dead = [(n, p.returncode) for n, p in self.procs.items()
-                        if n not in self.plant_processes and p.poll() is not None and not self._torn_down(n)
-                        and not (p.returncode == 0 and set(n.split('+')) <= self._self_ending)]
+                        if n not in self.plant_processes and p.poll() is not None
+                        and not ((p.returncode == 0 or self._torn_down(n)) and set(n.split('+')) <= self._self_ending)]
                 if dead:
                     failed, message, code = self._failure(*dead[0])
                     break
@@ -918,7 +920,12 @@ class Graph:
         members = next((p.nodes for p in self.processes if p.name == process), [process])
         erred = [n for n in members if n in self.status.errors]
         name = erred[0] if erred else node or (members[0] if len(members) == 1 else None)
-        how = (f'was killed by {_signal_name(rc)}' if rc is not None and rc < 0 else f'exited with code {rc}')
+        codes = [self.status.teardown[n][0] for n in members if n in self.status.teardown]
+        if process in self._teardown_kills and codes:     # its nodes had ended with this code
+            how = f"stopped with code {max(codes)} and was then killed in Fast DDS's teardown"
+        else:
+            how = f'was killed by {_signal_name(rc)}' if rc is not None and rc < 0 else f'exited with code {rc}'
+
         when = 'while the graph was stopping' if after_end else \
             'on this host (the plant runs elsewhere)' if not self.plants else \
             f'at step {self.step[0]} of {self.scenario.steps}' if self.step[0] else 'before step 0'
@@ -934,11 +941,11 @@ class Graph:
         return name, text + (f': {err}' if err else ''), 1
 
     def _torn_down(self, process: str) -> bool:
-        """``process`` was killed (by :meth:`_kill_stuck_in_teardown` or the stop sequence)
-        in its DDS teardown, after its nodes had stopped well (every node's ``teardown``
-        event with code 0)."""
+        """``process`` was killed (by :meth:`_kill_stuck_in_teardown` or the stop sequence:
+        the launcher signalled it) in its DDS teardown, after its nodes had stopped well
+        (every node's ``teardown`` event with code 0)."""
         rc = self.procs[process].returncode
-        return rc is not None and rc < 0 and \
+        return rc is not None and rc < 0 and (process in self._teardown_kills or process in self.stop_log) and \
             all(self.status.teardown.get(n, (1, 0))[0] == 0 for n in process.split('+'))
 
     def _ended(self, process: str) -> bool:

@@ -334,8 +334,10 @@ def test_nodes_wait_for_acknowledgements_before_the_recorder_stops(tmp_path):
         g.stop()
     log = g.stop_log
     for n in ('siso_plant', 'highpass', 'es_controller'):
-        # they waited the whole timeout (the recorder was frozen) but not much longer
-        assert STOP_ACK_TIMEOUT - 0.1 < log[n]['exited'] - log[n]['SIGINT'] < STOP_ACK_TIMEOUT + 2.0, (n, log)
+        # they waited the whole timeout (the recorder was frozen) but not much longer: 2.3-2.5 s
+        # from SIGINT to exit on a quiet machine, 4.24 s once in a full run (the wait, Fast DDS's
+        # teardown and the interpreter's exit); the launcher's SIGTERM would come at 5 s
+        assert STOP_ACK_TIMEOUT - 0.1 < log[n]['exited'] - log[n]['SIGINT'] < STOP_ACK_TIMEOUT + 2.9, (n, log)
         assert 'not acknowledged by every subscriber within 2 s' in (tmp_path / 'run' / f'{n}.log').read_text(), n
         assert g.procs[n].returncode == 0
     assert log['recorder']['SIGINT'] >= max(log[n]['exited'] for n in ('siso_plant', 'highpass', 'es_controller'))

@@ -33,11 +33,12 @@ RATE = ['/**.sample_rate=2.5']
 FLOATS = ('signal', 'eta', 'signal_hp', 'theta', 'theta_hat', 'amplitude')
 
 
-def run_graph(tmp_path, name, duration, mode=None, sets=()):
+def run_graph(tmp_path, name, duration, mode=None, sets=(), compose=None):
     """Run the classical graph with the probe below (which the plant waits for and which
     ends itself once it has every sample, so no publisher is stopped before delivering).
-    The graph's nodes are composed into one process (the probe runs alone): test_compose.py
-    shows that every composition gives the separate graph's bits, and these runs are long."""
+    ``compose``: the launcher's (the probe always runs alone); the three long outcome runs
+    below compose the graph into one process, which test_compose.py shows gives the
+    separate graph's bits."""
     sc = scenario.load(CONFIG / name, RATE + [f'siso_plant.duration={duration}', *sets])
     if mode:
         sc = sc.with_values('siso_plant', mode=mode)
@@ -46,7 +47,7 @@ def run_graph(tmp_path, name, duration, mode=None, sets=()):
                             params={'steps': sc.steps, 'out': str(out)}, wait=True, ends_itself=True)
     # a domain of its own (free ports), not the session's: no other run can be heard
     domain = launch.choose_domain_id(env={})
-    res = launch.Graph(sc, [probe], run_dir=tmp_path / 'run', domain_id=domain, progress=False, compose='single').run()
+    res = launch.Graph(sc, [probe], run_dir=tmp_path / 'run', domain_id=domain, progress=False, compose=compose).run()
     res.check()
     with np.load(out) as z:
         return sc, res, dict(z)
@@ -85,7 +86,7 @@ def test_outcomes_at_h04_are_those_at_h01():
 
 
 def test_a04_stays_at_the_local_maximum_of_psi_bar(tmp_path):
-    sc, res, got = run_graph(tmp_path, 'fig2_a04.yaml', 2500.0)
+    sc, res, got = run_graph(tmp_path, 'fig2_a04.yaml', 2500.0, compose='single')
     assert_equals_simulate(sc, res, got)
     local = min(p.q[0] for p in landscape.analyze_1d(Polynomial1D(), 0.4).maxima)    # -0.4985
     assert abs(last_period_mean(got['theta_hat'], sc) - local) < 0.03
@@ -93,7 +94,7 @@ def test_a04_stays_at_the_local_maximum_of_psi_bar(tmp_path):
 
 
 def test_a07_leaves_the_local_maximum(tmp_path):
-    sc, res, got = run_graph(tmp_path, 'fig2_a07.yaml', 6000.0)
+    sc, res, got = run_graph(tmp_path, 'fig2_a07.yaml', 6000.0, compose='single')
     assert_equals_simulate(sc, res, got)
     # Assumption 3 holds for a = 0.7 (one critical point, 0.779): past 0.6 theta_hat is on
     # its way there, 1.1 m from the local maximum of psi at -0.6
@@ -104,7 +105,7 @@ def test_a07_leaves_the_local_maximum(tmp_path):
 
 
 def test_shrinking_amplitude_heads_for_the_global_maximizer(tmp_path):
-    sc, res, got = run_graph(tmp_path, 'fig3_decay.yaml', 3000.0)
+    sc, res, got = run_graph(tmp_path, 'fig3_decay.yaml', 3000.0, compose='single')
     assert_equals_simulate(sc, res, got)
     t = np.arange(sc.steps) * sc.h
     # a_k = a(0) exp(-eps^2 h)^k = a(0) exp(-eps^2 t_k) up to rounding (k <= 7500 products)

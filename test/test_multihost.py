@@ -6,6 +6,7 @@ equals the offline run bit for bit (the issue asks for 1e-9).  Discovery by mult
 (SUBNET) and by static peers (LOCALHOST + --peers, no multicast); the other half missing:
 one error line that names its nodes and what to check."""
 import os
+import pathlib
 import subprocess
 import sys
 from pathlib import Path
@@ -164,6 +165,7 @@ def test_the_half_without_the_plant_kills_a_process_stuck_in_its_teardown(tmp_pa
     later (not its 30 s faulthandler exit) and exits 0 with one warning line."""
     import json
     import time
+    from esdi_ros import launch
     from esdi_ros.nodes import runtime
     domain = os.environ['ROS_DOMAIN_ID']
     common = [*ESDI, 'run', str(FIG4), '--duration', '1', '--no-progress', '--domain-id', domain]
@@ -177,8 +179,8 @@ def test_the_half_without_the_plant_kills_a_process_stuck_in_its_teardown(tmp_pa
         out, err = b.communicate(timeout=60)
         waited = time.monotonic() - t0
     finally:
-        if b.poll() is None:
-            b.kill()
+        if b.poll() is None:            # its nodes too: the stuck one is deaf to the SIGTERM of PDEATHSIG
+            launch.kill_and_clean([b.pid, *_children(b.pid)])
             b.wait(30)
     assert a.returncode == 0, a.stderr
     assert b.returncode == 0, err
@@ -187,4 +189,13 @@ def test_the_half_without_the_plant_kills_a_process_stuck_in_its_teardown(tmp_pa
     info = json.loads((tmp_path / 'b' / 'run.json').read_text())
     assert info['exit_codes'] == {'highpass': 0, 'controller': -9} and info['failed'] is None, info
     assert 'SIGKILL (teardown)' in info['stop']['controller'], info['stop']
-    assert waited < runtime.TEARDOWN_EXIT, waited           # killed by the launcher, not by faulthandler
+    assert info['removed_shm'] and not [f for f in info['removed_shm'] if os.path.exists(f)]
+    # killed TEARDOWN_LIMIT s after its teardown event, not by its own faulthandler exit 30 s after it
+    assert waited < runtime.TEARDOWN_EXIT - 10, waited
+
+
+def _children(pid: int) -> list:
+    try:
+        return [int(c) for c in pathlib.Path(f'/proc/{pid}/task/{pid}/children').read_text().split()]
+    except OSError:
+        return []

@@ -324,10 +324,10 @@ def test_fresh_venv_pip_install_records_a_bag(tmp_path):
     pinned by constraints.txt; the machine's pip cache and wheel directories serve the
     files): the console scripts, the data files and every dependency are installed, and
     `esdi run --bag` from that venv records a 1 s run (on this session's ROS domain, on this
-    machine) that `esdi check` passes.  Slow: ~80 s on this 2-core machine when quiet (venv
+    machine) that `esdi check` passes.  Slow: ~90 s on this 2-core machine when quiet (venv
     6-10 s, ROS wheels 17-24 s, the package and its dependencies 26-37 s -- unpacking ~150
-    wheels --, `esdi run` with its first imports ~17 s); about 10 minutes under a load
-    average of 11-13."""
+    wheels --, `esdi run` with its first imports and its plot 17-30 s, `esdi check` 2-5 s);
+    several minutes under load."""
     src = tmp_path / 'src'
     _copy_package(src)                                   # the build writes build/ and *.egg-info there
     venv = tmp_path / 'venv'

@@ -94,7 +94,7 @@ def test_run_with_field_map_records_map_plant_path_and_controller_dither(tmp_pat
     from visualization_msgs.msg import Marker
     path = tmp_path / 'fig4'
     # composed into one process, field_map and recorder included (test_path_and_marker_... below
-    # runs them separate): 20 s of Fig. 4 are 4000 steps
+    # runs them separate, the field map recorded there too): 20 s of Fig. 4 are 4000 steps
     code = cli.main(['run', str(CONFIG / 'fig4_disk_a1.yaml'), '--duration', '20', '--field-map', '--bag',
                      str(path), '--no-progress', '--compose', 'single',
                      '--domain-id', str(launch.choose_domain_id(env={}))])
@@ -135,6 +135,8 @@ def test_run_with_field_map_records_map_plant_path_and_controller_dither(tmp_pat
 
 
 def test_path_and_marker_can_be_switched_off(tmp_path, capsys):
+    """... in a run of one process per node, whose recorder still gets the field map (latched:
+    published once, before the recorder may have matched it)."""
     path = tmp_path / 'off'
     code = cli.main(['run', str(CONFIG / 'fig4_disk_a1.yaml'), '--duration', '2', '--field-map', '--bag', str(path),
                      '--set', 'plant.path_period=0.0', '--set', 'controller.marker_period=0.0', '--no-progress',
@@ -143,6 +145,7 @@ def test_path_and_marker_can_be_switched_off(tmp_path, capsys):
     r = bag.BagReader(path)
     assert len(r.topic_messages('/position')) == 400
     assert r.topic_messages('/path') == [] and r.topic_messages('/dither') == []
+    assert len(r.topic_messages('/field_map')) == 1 and len(r.topic_messages('/field_map_scale')) == 1
 
 
 def test_field_map_refuses_a_classical_scenario():

@@ -113,10 +113,10 @@ def run(args, extra=()) -> int:
           f'({g.discovery}); logs in {g.run_dir}', file=sys.stderr)
     res = g.run()
     for name in res.teardown_killed:
-        print(f"esdi run: warning: process '{name}' was killed in Fast DDS's teardown (still there "
-              f'{launch.TEARDOWN_LIMIT:g} s + {launch.STOP_PER_NODE:g} s a node after its nodes had stopped, their '
-              'messages acknowledged; a Fast DDS 2.14 deadlock when many processes leave at once)'
-              + (': the run is complete' if res.ok else ''), file=sys.stderr)
+        print(f"esdi run: warning: process '{name}' was killed in Fast DDS's teardown, after its nodes had "
+              'stopped and their messages were acknowledged (a Fast DDS 2.14 deadlock when many processes leave '
+              f'at once; the launcher kills it {launch.TEARDOWN_LIMIT:g} s + {launch.STOP_PER_NODE:g} s a node '
+              'after its teardown began)' + (': the run is complete' if res.ok else ''), file=sys.stderr)
     if res.removed_shm:
         print(f'esdi run: removed {len(res.removed_shm)} Fast DDS shared-memory files its nodes left',
               file=sys.stderr)
