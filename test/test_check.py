@@ -105,6 +105,18 @@ def test_gaps_duplicates_and_off_grid_times_are_found(bags, tmp_path, capsys):
     assert '3 samples missing (0.5..0.51 s)' in text and '1 duplicates' in text and 'FAILED: messages' in text
 
 
+def test_the_grid_of_the_check_is_step_stamp_ns():
+    """The check's vectorised sample times (recording.step_stamps_ns) are step_stamp_ns's,
+    integer for integer: every k of a 200 000-step run at the periods of the scenarios, of
+    1 kHz and 1/3 s, and random k up to 2**31 (t = k h still fits int64 ns)."""
+    from esdi_ros.core import recording
+    rng = np.random.default_rng(7)
+    for h in (0.005, 0.001, 0.1, 0.4, 1 / 3, 0.0025, 1 / 1024):
+        k = np.r_[np.arange(200_001), rng.integers(0, 2**31, 20_000)]
+        ref = np.array([recording.step_stamp_ns(int(i), h) for i in k], dtype=np.int64)
+        assert np.array_equal(recording.step_stamps_ns(k, h), ref), h
+
+
 def test_bag_without_scenario(tmp_path, capsys):
     p = tmp_path / 'bare'
     with bag.BagWriter(p) as w:

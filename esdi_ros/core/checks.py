@@ -51,7 +51,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from . import averaging, graphs, landscape, simulate
-from .recording import Run, step_stamp_ns
+from .recording import Run, step_stamps_ns
 from .errors import EsdiError
 
 #: default tolerance (m) for "converged" and "within the final centre"; a trapped orbit
@@ -101,7 +101,7 @@ class TopicCheck:
 
 def topic_check(series, h: float) -> TopicCheck:
     """Gaps, duplicates and off-grid times of one :class:`~esdi_ros.core.recording.Series`:
-    sample k must have log time t_k = k h (ns, :func:`step_stamp_ns`) and every k from 0
+    sample k must have log time t_k = k h (ns, :func:`~esdi_ros.core.recording.step_stamp_ns`) and every k from 0
     to the last one must occur exactly once.  ``/clock`` is the exception: it is global (one
     per ROS domain), so two graphs on one domain both publish it, and a time that comes
     twice is one time: its distinct times are checked (``count`` is their number)."""
@@ -114,7 +114,7 @@ def topic_check(series, h: float) -> TopicCheck:
     if n == 0:
         return TopicCheck(series.topic, 0, None, None)
     k = np.rint(log / (h * 1e9)).astype(np.int64)
-    grid = np.array([step_stamp_ns(i, h) for i in k], dtype=np.int64)
+    grid = step_stamps_ns(k, h)
     off = int(np.count_nonzero(grid != log))
     uniq, counts = np.unique(k, return_counts=True)
     dup = int(np.sum(counts - 1))

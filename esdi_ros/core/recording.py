@@ -108,6 +108,13 @@ def step_stamp_ns(k, h: float) -> int:
     return int(round(k * h * 1e9))
 
 
+def step_stamps_ns(k, h: float):
+    """:func:`step_stamp_ns` of every sample index in ``k`` (int64 array): the same float64
+    products k h 1e9 rounded half to even, as Python's ``round`` does."""
+    import numpy as np
+    return np.rint(np.asarray(k, dtype=np.int64) * h * 1e9).astype(np.int64)
+
+
 # --- the stored scenario ----------------------------------------------------------------
 
 _STORED_FROM = '# scenario stored by esdi_ros from '
@@ -421,5 +428,5 @@ def is_fleet(runs: dict) -> bool:
 
 __all__ = ['FRAME_ID', 'SCENARIO_ATTACHMENT', 'TOPICS', 'Run', 'Series', 'graph_qos', 'graph_topics', 'is_fleet',
            'load_fleet_yaml', 'load_scenario_yaml', 'read_fleet', 'read_run', 'resolve_topic', 'scenario_attachment',
-           'scenario_yaml', 'state_namespaces', 'step_stamp_ns', 'stored_fleet', 'stored_scenario', 'write_fleet',
+           'scenario_yaml', 'state_namespaces', 'step_stamp_ns', 'step_stamps_ns', 'stored_fleet', 'stored_scenario', 'write_fleet',
            'write_trajectory']
