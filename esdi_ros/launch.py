@@ -925,7 +925,6 @@ class Graph:
             how = f"stopped with code {max(codes)} and was then killed in Fast DDS's teardown"
         else:
             how = f'was killed by {_signal_name(rc)}' if rc is not None and rc < 0 else f'exited with code {rc}'
-
         when = 'while the graph was stopping' if after_end else \
             'on this host (the plant runs elsewhere)' if not self.plants else \
             f'at step {self.step[0]} of {self.scenario.steps}' if self.step[0] else 'before step 0'

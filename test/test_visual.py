@@ -135,8 +135,9 @@ def test_run_with_field_map_records_map_plant_path_and_controller_dither(tmp_pat
 
 
 def test_path_and_marker_can_be_switched_off(tmp_path, capsys):
-    """... in a run of one process per node, whose recorder still gets the field map (latched:
-    published once, before the recorder may have matched it)."""
+    """plant.path_period = controller.marker_period = 0: no path, no dither marker; in a run
+    of one process per node, whose recorder still gets the field map (latched: published
+    once, before the recorder may have matched it)."""
     path = tmp_path / 'off'
     code = cli.main(['run', str(CONFIG / 'fig4_disk_a1.yaml'), '--duration', '2', '--field-map', '--bag', str(path),
                      '--set', 'plant.path_period=0.0', '--set', 'controller.marker_period=0.0', '--no-progress',
