@@ -127,6 +127,8 @@ STOP_PER_NODE = 0.15
 #: A process killed by the stop sequence itself after a clean ``teardown`` event counts
 #: the same (its event may come late: the acknowledgements and the recorder's drain first)
 TEARDOWN_LIMIT = 3.0
+#: the stop log's (run.json ``stop``) entry of a process killed stuck in its teardown
+TEARDOWN_KILL = 'SIGKILL (teardown)'
 #: a composed process of more nodes than this is named by its first and last node in
 #: messages (a 64-robot fleet in one process has 257)
 SHOW_NODES = 8
@@ -721,7 +723,6 @@ class Graph:
         self._self_ending = {x.key for x in self.specs if x.ends_itself}
         self._stop_last = {x.key for x in self.extra if x.stop_last}
         self.stop_log: dict = {}                            # {process: {signal name / 'exited': monotonic s}}
-        self._teardown_kills: set = set()                   # processes _kill_stuck_in_teardown killed
 
     @property
     def summary(self):
@@ -850,6 +851,10 @@ class Graph:
                        file=self.stream, dynamic_ncols=True, mininterval=0.5)
         failed, message, code = None, '', 0
         last_shm = 0.0
+        # processes of nodes that end themselves (--only without the plant: at t_N); one stuck in
+        # its DDS teardown while the run goes on is killed in the loop, and is not dead
+        self_ending = [n for n in self.procs if n not in self.plant_processes
+                       and set(n.split('+')) <= self._self_ending]
         try:
             while True:
                 self.status.poll()
@@ -860,13 +865,11 @@ class Graph:
                         node = plant if plant in self.status.finished else None
                         failed, message, code = self._failure(self.process_of[plant], plant_rc, node=node)
                     break
-                # a process of nodes that end themselves (--only without the plant: at t_N) stuck
-                # in its DDS teardown while the run goes on is killed here, and is not dead
-                self._kill_stuck_in_teardown([n for n in self.procs if n not in self.plant_processes
-                                              and set(n.split('+')) <= self._self_ending])
+                if self_ending:
+                    self._kill_stuck_in_teardown(self_ending)
                 dead = [(n, p.returncode) for n, p in self.procs.items()
                         if n not in self.plant_processes and p.poll() is not None
-                        and not ((p.returncode == 0 or self._torn_down(n)) and set(n.split('+')) <= self._self_ending)]
+                        and not (n in self_ending and (p.returncode == 0 or self._torn_down(n)))]
                 if dead:
                     failed, message, code = self._failure(*dead[0])
                     break
@@ -921,7 +924,7 @@ class Graph:
         erred = [n for n in members if n in self.status.errors]
         name = erred[0] if erred else node or (members[0] if len(members) == 1 else None)
         codes = [self.status.teardown[n][0] for n in members if n in self.status.teardown]
-        if process in self._teardown_kills and codes:     # its nodes had ended with this code
+        if self._killed_in_teardown(process) and codes:   # its nodes had ended with this code
             how = f"stopped with code {max(codes)} and was then killed in Fast DDS's teardown"
         else:
             how = f'was killed by {_signal_name(rc)}' if rc is not None and rc < 0 else f'exited with code {rc}'
@@ -944,7 +947,7 @@ class Graph:
         the launcher signalled it) in its DDS teardown, after its nodes had stopped well
         (every node's ``teardown`` event with code 0)."""
         rc = self.procs[process].returncode
-        return rc is not None and rc < 0 and (process in self._teardown_kills or process in self.stop_log) and \
+        return rc is not None and rc < 0 and process in self.stop_log and \
             all(self.status.teardown.get(n, (1, 0))[0] == 0 for n in process.split('+'))
 
     def _ended(self, process: str) -> bool:
@@ -973,7 +976,7 @@ class Graph:
         for n in names:
             p, nodes = self.procs[n], n.split('+')
             seen = [self.status.teardown.get(m) for m in nodes]
-            if p.poll() is not None or n in self._teardown_kills or None in seen or \
+            if p.poll() is not None or self._killed_in_teardown(n) or None in seen or \
                     now - max(t for _, t in seen) < TEARDOWN_LIMIT + STOP_PER_NODE * len(nodes):
                 continue
             self.shm[n] = self.shm.get(n, set()) | shm_files(p.pid)
@@ -981,8 +984,11 @@ class Graph:
                 os.kill(p.pid, signal.SIGKILL)
             except ProcessLookupError:
                 continue
-            self._teardown_kills.add(n)
-            self.stop_log.setdefault(n, {})['SIGKILL (teardown)'] = now
+            self.stop_log.setdefault(n, {})[TEARDOWN_KILL] = now
+
+    def _killed_in_teardown(self, process: str) -> bool:
+        """:meth:`_kill_stuck_in_teardown` killed ``process`` (its stop log says so)."""
+        return TEARDOWN_KILL in self.stop_log.get(process, ())
 
     # -- stop -------------------------------------------------------------------------------------------
     def stop(self):
