@@ -11,7 +11,12 @@
      in one process on one executor with the graph's message pattern per step: /clock to
      3 subscribers, position to 2, velocity to none; signal, eta, signal_hp; force when
      the controller has the step's position and signal_hp -- raw subscriptions,
-     pre-serialized bytes (the transport's limit inside one process);
+     pre-serialized bytes, published in the nodes' order (the transport's limit inside one
+     process);
+   - ``bare 4-process graph``: the same four bare nodes, one process each: the graph's
+     messages between processes with no work per message (8 deliveries and 2 publishes
+     without readers a step, against the ring's 4 deliveries), the floor of any separate
+     graph with this message pattern;
    - ``graph separate``: the source-seeking graph (Fig. 4, a = 1) by esdi_ros.launch, one
      process per node;
    - ``graph composed (groups)``: ``--compose plant+sensor,highpass+controller`` (two
@@ -20,8 +25,11 @@
      ``graph composed (single, DDS)``: the same with every message through Fast DDS
      (``ESDI_INTRAPROCESS=0``).
 
-   Goals of the issue: graph separate / bare 4-process ring >= 0.70; composed (single) /
-   separate >= 5, Fig. 4 composed <= 10 s; moonshot composed / bare 1-process >= 0.5.
+   Goals of the issue: graph separate / bare 4-process ring >= 0.70 (the median of the
+   runs' ratios, each separate run over the ring run just before it, with their range; the
+   same for the bare 4-process graph, and separate / bare 4-process graph); composed
+   (single) / separate >= 5, Fig. 4 composed <= 10 s; moonshot composed / bare 1-process
+   >= 0.5.
 
 2. realtime, ``--realtime`` seconds per row, quiet and with 2 busy processes (``python -c
    'while True: pass'``, started and stopped by the bench): a bare timer in one process
@@ -45,7 +53,7 @@ with a timeout; ESDI_EXECUTOR=single: SingleThreadedExecutor) and QoS (reliable,
 esdi run's Fast DDS profile (50 ms heartbeats).  Rates count from step 0 to the last
 step (start-up excluded).  Tiny run (test_bench.py): ``--steps 200 --repeat 1 --realtime 0.3``.
 
-    .venv/bin/python bench/graph.py [--steps 4000] [--repeat 2] [--realtime 10]
+    .venv/bin/python bench/graph.py [--steps 4000] [--repeat 3] [--realtime 10]
 """
 from __future__ import annotations
 
@@ -181,9 +189,17 @@ def ring_node(role: int, steps: int) -> int:
     return code
 
 
-def bare_graph_node(steps: int) -> int:
-    """The bare 1-process graph: four rclpy nodes on one executor with the graph's
-    messages per step (module docstring), raw; prints the steps/s of ``steps`` steps."""
+#: the bare graph's nodes (the graph's message pattern, module docstring), in start order of
+#: the 4-process variant: the plant, which times the run, last
+BARE_ROLES = ('sensor', 'highpass', 'controller', 'plant')
+
+
+def bare_graph_node(steps: int, role: str | None = None) -> int:
+    """The bare graph: four rclpy nodes with the graph's messages per step (module
+    docstring), raw.  ``role`` None: all four in this process on one executor (the bare
+    1-process graph); a name of :data:`BARE_ROLES`: that node alone in this process (the
+    bare 4-process graph; the other three run in their own).  The process with the plant
+    prints the steps/s of ``steps`` steps; the others forward until SIGINT."""
     import rclpy
     from geometry_msgs.msg import PointStamped, Vector3Stamped
     from rclpy.serialization import serialize_message
@@ -192,69 +208,95 @@ def bare_graph_node(steps: int) -> int:
 
     stop = init_ros()
     qos = data_qos()
-    plant, sensor, highpass, controller = (rclpy.create_node(n) for n in ('plant', 'sensor', 'highpass', 'controller'))
+    roles = BARE_ROLES if role is None else (role,)
+    node = {r: rclpy.create_node(r) for r in roles}
     header = Header(frame_id='world')
     clock_b = serialize_message(Clock())
     point_b = serialize_message(PointStamped(header=header))
     vector_b = serialize_message(Vector3Stamped(header=header))
     float_b = serialize_message(Float64(data=1.0))
     state = {'k': 0, 'positions': 0, 'hp': 0, 'forces': 0, 't1': None}
+    readers, subs = {}, []              # own publisher -> readers it must have; own subscriptions
 
-    clock_pub = plant.create_publisher(Clock, '/clock', qos)
-    position_pub = plant.create_publisher(PointStamped, 'position', qos)
-    velocity_pub = plant.create_publisher(Vector3Stamped, 'velocity', qos)
-    signal_pub = sensor.create_publisher(Float64, 'signal', qos)
-    eta_pub = highpass.create_publisher(Float64, 'eta', qos)
-    hp_pub = highpass.create_publisher(Float64, 'signal_hp', qos)
-    force_pub = controller.create_publisher(Vector3Stamped, 'force', qos)
+    def publisher(r, msg_type, topic, n_readers):
+        pub = node[r].create_publisher(msg_type, topic, qos)
+        readers[pub] = n_readers
+        return pub
 
-    def plant_step():
-        clock_pub.publish(clock_b)
-        position_pub.publish(point_b)
-        velocity_pub.publish(vector_b)
+    def subscribe(r, msg_type, topic, callback):
+        subs.append(node[r].create_subscription(msg_type, topic, callback, qos, raw=True))
 
-    def on_force(_):
-        state['k'] += 1
-        if state['k'] >= steps:
-            state['t1'] = time.monotonic()
-        else:
-            plant_step()
+    if 'plant' in node:
+        clock_pub = publisher('plant', Clock, '/clock', 3)
+        position_pub = publisher('plant', PointStamped, 'position', 2)
+        velocity_pub = publisher('plant', Vector3Stamped, 'velocity', 0)
 
-    def on_signal(_):
-        eta_pub.publish(float_b)
-        hp_pub.publish(float_b)
+        def plant_step():
+            position_pub.publish(point_b)          # the plant's order (esdi_ros/nodes/plant.py)
+            clock_pub.publish(clock_b)
+            velocity_pub.publish(vector_b)
 
-    def pair():                                   # the controller: a force per (position, signal_hp)
-        if min(state['positions'], state['hp']) > state['forces']:
-            state['forces'] += 1
-            force_pub.publish(vector_b)
+        def on_force(_):
+            state['k'] += 1
+            if state['k'] >= steps:
+                state['t1'] = time.monotonic()
+            else:
+                plant_step()
+        subscribe('plant', Vector3Stamped, 'force', on_force)
+    if 'sensor' in node:
+        signal_pub = publisher('sensor', Float64, 'signal', 1)
+        subscribe('sensor', PointStamped, 'position', lambda _: signal_pub.publish(float_b))
+    if 'highpass' in node:
+        hp_pub = publisher('highpass', Float64, 'signal_hp', 1)
+        eta_pub = publisher('highpass', Float64, 'eta', 0)
 
-    def on_position(_):
-        state['positions'] += 1
-        pair()
+        def on_signal(_):
+            hp_pub.publish(float_b)                # the highpass's order (esdi_ros/nodes/highpass.py)
+            eta_pub.publish(float_b)
+        subscribe('highpass', Float64, 'signal', on_signal)
+    if 'controller' in node:
+        force_pub = publisher('controller', Vector3Stamped, 'force', 1)
 
-    def on_hp(_):
-        state['hp'] += 1
-        pair()
+        def pair():                               # the controller: a force per (position, signal_hp)
+            if min(state['positions'], state['hp']) > state['forces']:
+                state['forces'] += 1
+                force_pub.publish(vector_b)
 
-    subs = [plant.create_subscription(Vector3Stamped, 'force', on_force, qos, raw=True),
-            sensor.create_subscription(PointStamped, 'position', lambda _: signal_pub.publish(float_b), qos, raw=True),
-            highpass.create_subscription(Float64, 'signal', on_signal, qos, raw=True),
-            controller.create_subscription(PointStamped, 'position', on_position, qos, raw=True),
-            controller.create_subscription(Float64, 'signal_hp', on_hp, qos, raw=True)]
-    subs += [n.create_subscription(Clock, '/clock', lambda _: None, qos, raw=True) for n in (sensor, highpass, controller)]
-    readers = {clock_pub: 3, position_pub: 2, velocity_pub: 0, signal_pub: 1, eta_pub: 0, hp_pub: 1, force_pub: 1}
+        def on_position(_):
+            state['positions'] += 1
+            pair()
+
+        def on_hp(_):
+            state['hp'] += 1
+            pair()
+        subscribe('controller', PointStamped, 'position', on_position)
+        subscribe('controller', Float64, 'signal_hp', on_hp)
+    for r in set(node) - {'plant'}:
+        subscribe(r, Clock, '/clock', lambda _: None)
 
     def matched():
-        return all(p.get_subscription_count() >= n for p, n in readers.items()) and \
+        """Own endpoints matched, and (the plant) every link of the graph in the ROS graph:
+        a message on a link not yet matched would be lost."""
+        own = all(p.get_subscription_count() >= n for p, n in readers.items()) and \
             all(s.get_publisher_count() >= 1 for s in subs)
+        if not own or 'plant' not in node or role is None:
+            return own
+        count = node['plant']
+        return all(count.count_subscribers(t) >= n and count.count_publishers(t) >= 1
+                   for t, n in (('/clock', 3), ('/position', 2), ('/signal', 1), ('/signal_hp', 1), ('/force', 1)))
 
     ex = make_executor()
-    for n in (plant, sensor, highpass, controller):
+    for n in node.values():
         ex.add_node(n)
     try:
         if not spin_until(ex, matched, stop, MATCH_TIMEOUT):
             return 1
+        if 'plant' not in node:
+            spin_until(ex, lambda: False, stop)
+            return 0
+        if role is not None:                      # then let the other processes' links match (as the ring)
+            t = time.monotonic() + 1.0
+            spin_until(ex, lambda: time.monotonic() > t, stop)
         t0 = time.monotonic()
         plant_step()
         if not spin_until(ex, lambda: state['t1'] is not None, stop):
@@ -263,7 +305,7 @@ def bare_graph_node(steps: int) -> int:
         return 0
     finally:
         ex.shutdown()
-        for n in (plant, sensor, highpass, controller):
+        for n in node.values():
             n.destroy_node()
         rclpy.try_shutdown()
 
@@ -341,6 +383,13 @@ def bare_graph(steps: int) -> float:
     return float(measure(['--bare-graph-node', steps]))
 
 
+def bare_graph_processes(steps: int) -> float:
+    """The bare graph as four processes (one node each), the plant started last."""
+    *others, plant = BARE_ROLES
+    return float(measure(['--bare-graph-node', steps, plant],
+                         others=[['--bare-graph-node', steps, r] for r in others]))
+
+
 def graph_summary(sc, compose=None) -> dict:
     """The plant's summary of one run of ``sc``'s graph (esdi_ros.launch), on $ROS_DOMAIN_ID."""
     from esdi_ros import launch
@@ -368,10 +417,11 @@ def graph_rate_through_dds(sc, compose: str) -> float:
 def lockstep_cases(sc, steps: int) -> list:
     """(label, function returning steps/s): one entry per measured configuration."""
     lock = sc.with_values('plant', duration=steps * sc.h, mode='lockstep')
-    return [
+    return [                      # the ring, the bare 4-process graph and separate one after the other
         ('bare 4-process ring', lambda: bare_ring(steps)),
-        ('bare 1-process graph', lambda: bare_graph(steps)),
+        ('bare 4-process graph', lambda: bare_graph_processes(steps)),
         ('graph separate', lambda: graph_rate(lock)),
+        ('bare 1-process graph', lambda: bare_graph(steps)),
         ('graph composed (groups)', lambda: graph_rate(lock, 'plant+sensor,highpass+controller')),
         ('graph composed (single, DDS)', lambda: graph_rate_through_dds(lock, 'single')),
         ('graph composed (single)', lambda: graph_rate(lock, 'single')),
@@ -417,6 +467,25 @@ def realtime_goals(rows: dict) -> str:
             f'{met(age is not None and age <= 1.05)})')
 
 
+def separate_goal(rates: dict) -> str:
+    """The goal graph separate >= 0.7 x the ring, as the median of the runs' ratios (each
+    separate run over the ring run measured just before it: this machine's speed drifts
+    between minutes), with the same for the bare 4-process graph, which sends the graph's
+    messages between four processes and does nothing else: the floor of any separate graph
+    with this message pattern."""
+    def pairs(label):
+        r = [x / ring for x, ring in zip(rates[label], rates['bare 4-process ring'])]
+        return statistics.median(r), min(r), max(r)
+    g, lo, hi = pairs('graph separate')
+    b, blo, bhi = pairs('bare 4-process graph')
+    own = statistics.median(x / y for x, y in zip(rates['graph separate'], rates['bare 4-process graph']))
+    n = len(rates['graph separate'])
+    return (f'  goal: graph separate / bare 4-process ring = {g:.2f} (>= 0.70: {"met" if g >= 0.7 else "NOT met"}; '
+            f'median of {n} run(s), each over the ring just before it: {lo:.2f}-{hi:.2f})\n'
+            f'  floor: bare 4-process graph / bare 4-process ring = {b:.2f} ({blo:.2f}-{bhi:.2f}; the graph\'s '
+            f'messages, no work); graph separate / bare 4-process graph = {own:.2f}\n')
+
+
 def _num(x, fmt: str) -> str:
     return '-' if x is None else format(x, fmt)
 
@@ -424,18 +493,19 @@ def _num(x, fmt: str) -> str:
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
     ap.add_argument('--steps', type=int, default=4000, help='lockstep steps per measurement (default 4000)')
-    ap.add_argument('--repeat', type=int, default=2, help='alternating measurements of each (default 2)')
+    ap.add_argument('--repeat', type=int, default=3, help='alternating measurements of each (default 3)')
     ap.add_argument('--realtime', type=float, default=10.0, metavar='SECONDS',
                     help='wall (= simulated) seconds of each realtime row (default 10; 0: skip)')
     ap.add_argument('--ring-node', nargs=2, type=int, help=argparse.SUPPRESS)
-    ap.add_argument('--bare-graph-node', type=int, help=argparse.SUPPRESS)
+    ap.add_argument('--bare-graph-node', nargs='+', help=argparse.SUPPRESS)   # steps [role]
     ap.add_argument('--timer-node', nargs=2, type=float, help=argparse.SUPPRESS)
     ap.add_argument('--deadline-node', nargs=3, type=float, help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
     if args.ring_node:
         return ring_node(*args.ring_node)
     if args.bare_graph_node:
-        return bare_graph_node(args.bare_graph_node)
+        steps, *role = args.bare_graph_node
+        return bare_graph_node(int(steps), *role)
     if args.timer_node:
         return timer_node(*args.timer_node)
     if args.deadline_node:
@@ -475,8 +545,7 @@ def main(argv=None) -> int:
         print(f'  {"case":34s} {"steps/s":>9s} {"ratio to ring":>14s} {"ratio to 1-process":>19s}')
         for label, r in med.items():
             print(f'  {label:34s} {r:9.1f} {r / ring:14.2f} {r / one:19.2f}')
-        g = med['graph separate'] / ring
-        print(f'  goal: graph separate / bare 4-process ring = {g:.2f} (>= 0.70: {"met" if g >= 0.7 else "NOT met"})')
+        print(separate_goal(rates), end='')
         c = med['graph composed (single)'] / med['graph separate']
         print(f'  goal: graph composed (single) / graph separate = {c:.2f} (>= 5: {"met" if c >= 5 else "NOT met"}); '
               f'Fig. 4 (40000 steps) composed would take {40000 / med["graph composed (single)"]:.1f} s (<= 10 s)')

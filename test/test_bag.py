@@ -117,6 +117,38 @@ def test_decode_arrays_agrees_with_one_by_one():
     assert t[-1] == 1 and v[-1].tolist() == [9.0, 8.0, 7.0]
 
 
+def test_fast_decoders_agree_with_decode_and_refuse_bad_buffers():
+    """The nodes' per-message decoders (cdr.stamped_numbers, float64_value, clock_ns: one
+    struct call each) give decode()'s numbers for every frame_id length up to 17 (each
+    padding case twice) and random values, and name the type and the fault of a short or
+    big-endian buffer as decode() does."""
+    rng = np.random.default_rng(8)
+    for n in range(18):
+        for _ in range(20):
+            t = int(rng.integers(0, 2**31 * 10**9))
+            x, y, z = rng.normal(scale=1e6, size=3)
+            for type_name in cdr.STAMPED_TYPES:
+                data = cdr.encode_stamped(t, 'f' * n, x, y, z)
+                d = cdr.decode(type_name, data)
+                xyz = d['point' if type_name == cdr.POINT_STAMPED else 'vector']
+                assert cdr.stamped_numbers(data, type_name) == (t, xyz['x'], xyz['y'], xyz['z']) == (t, x, y, z)
+                assert cdr.values(type_name, data) == (t, x, y, z)
+            assert cdr.clock_ns(cdr.encode_clock(t)) == t == cdr.values(cdr.CLOCK, cdr.encode_clock(t))[0]
+            assert cdr.float64_value(cdr.encode_float64(x)) == x == cdr.decode(cdr.FLOAT64, cdr.encode_float64(x))['data']
+    good = cdr.encode_stamped(5, 'world', 1.0, 2.0, 3.0)
+    big_endian = b'\x00\x00' + good[2:]
+    cases = [(cdr.stamped_numbers, b'', 'CDR buffer of 0 bytes, need at least 16'),
+             (cdr.stamped_numbers, good[:-1], f'CDR buffer of {len(good) - 1} bytes, need at least {len(good)}'),
+             (cdr.stamped_numbers, big_endian, 'encapsulation 00000000 is not CDR little endian'),
+             (cdr.float64_value, b'\x00\x01', 'Float64: CDR buffer of 2 bytes, need at least 12'),
+             (cdr.float64_value, b'\x00\x00' + cdr.encode_float64(1.0)[2:], 'Float64: encapsulation'),
+             (cdr.clock_ns, cdr.encode_clock(5)[:11], 'Clock: CDR buffer of 11 bytes, need at least 12'),
+             (cdr.clock_ns, b'\x00\x00' + cdr.encode_clock(5)[2:], 'Clock: encapsulation')]
+    for decoder, data, message in cases:
+        with pytest.raises(cdr.CdrError, match=message):
+            decoder(data)
+
+
 # --- the bag of a run, read by others ------------------------------------------------------
 
 def test_offline_bag_opens_with_rosbags_and_values_match(offline_bag, traj):

@@ -14,6 +14,7 @@ ROOT = Path(__file__).resolve().parents[1]
 PROBE = textwrap.dedent('''
     import json, time
     import rclpy
+    from rclpy.clock import ROSClock
     from rclpy.parameter import Parameter
     from rosgraph_msgs.msg import Clock
     from esdi_ros.nodes import timesource
@@ -40,8 +41,10 @@ PROBE = textwrap.dedent('''
         while sim[1].get_clock().now().nanoseconds != t_ns and time.monotonic() < deadline:
             ex.spin_once(timeout_sec=0.02)
         seen.append([n.get_clock().now().nanoseconds for n in sim])
+    late = ROSClock()                                   # attached later: rclpy sets it from _last_time_set
+    source.attach_clock(late)
     print(json.dumps({'subs': [(s.raw, s.qos_profile.depth) for s in subs], 'own': subs[0] is source._clock_sub,
-                      'seen': seen, 'last': source._last_time_set.nanoseconds,
+                      'seen': seen, 'last': source._last_time_set.nanoseconds, 'late': late.now().nanoseconds,
                       'plant_on_wall_time': plant.get_clock().now().nanoseconds > 1_700_000_000 * 10**9}))
     for n in sim + [plant]:
         n.destroy_node()
@@ -57,5 +60,5 @@ def test_nodes_share_one_raw_clock_subscription_and_follow_clock():
     assert out['subs'] == [[True, 1]]                   # one subscription for both nodes, raw, rclpy's QoS
     assert out['own'] is True                           # the time source's own (rclpy removes it if sim time goes off)
     assert out['seen'] == [[5_000_000, 5_000_000], [1_234_567_890_123, 1_234_567_890_123]]
-    assert out['last'] == 1_234_567_890_123
+    assert out['last'] == 1_234_567_890_123 and out['late'] == 1_234_567_890_123
     assert out['plant_on_wall_time'] is True

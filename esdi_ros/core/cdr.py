@@ -176,7 +176,8 @@ _XYZ = struct.Struct('<3d')
 
 def encode_clock(t_ns: int) -> bytes:
     """CDR of rosgraph_msgs/msg/Clock with clock = t_ns (ns)."""
-    return _CLOCK.pack(ENCAPSULATION, *split_ns(t_ns))
+    sec, nsec = divmod(int(t_ns), NS)                   # split_ns, inline (the nodes' per-step path)
+    return _CLOCK.pack(ENCAPSULATION, sec, nsec)
 
 
 def encode_float64(value: float) -> bytes:
@@ -191,12 +192,19 @@ def _frame(frame_id: str) -> tuple[bytes, int]:
     return raw + b'\x00' * (-end % 8), len(raw)
 
 
+@functools.lru_cache(maxsize=64)
+def _stamped_layout(frame_id: str) -> tuple:
+    """(struct of the whole message, the padded frame bytes, len(frame_id) + 1)."""
+    frame, n = _frame(frame_id)
+    return struct.Struct(f'<4siII{len(frame)}s3d'), frame, n
+
+
 def encode_stamped(t_ns: int, frame_id: str, x: float, y: float, z: float) -> bytes:
     """CDR of geometry_msgs/msg/PointStamped or Vector3Stamped (same layout: a Header
-    and three float64) with header.stamp = t_ns (ns)."""
-    frame, n = _frame(frame_id)
-    sec, nsec = split_ns(t_ns)
-    return b''.join((ENCAPSULATION, _HEAD.pack(sec, nsec, n), frame, _XYZ.pack(x, y, z)))
+    and three float64) with header.stamp = t_ns (ns): one struct call."""
+    layout, frame, n = _stamped_layout(frame_id)
+    sec, nsec = divmod(int(t_ns), NS)
+    return layout.pack(ENCAPSULATION, sec, nsec, n, frame, x, y, z)
 
 
 # --- decoding ------------------------------------------------------------------------
@@ -209,6 +217,12 @@ def _check(data, size, type_name):
                        'endian (00 01)')
 
 
+# the leading fields of the fast types, the 4-byte encapsulation header's first 2 bytes included
+_CLOCK_HEAD = struct.Struct('<2s2xiI')                  # kind, sec, nanosec
+_FLOAT64_HEAD = struct.Struct('<2s2xd')                 # kind, data
+_STAMPED_HEAD = struct.Struct('<2s2xiII')               # kind, stamp.sec, stamp.nanosec, len(frame_id) + 1
+
+
 def _stamped(data, type_name):
     _check(data, 4 + _HEAD.size, type_name)
     sec, nsec, n = _HEAD.unpack_from(data, 4)
@@ -217,6 +231,50 @@ def _stamped(data, type_name):
     _check(data, off + 24, type_name)
     frame = bytes(data[4 + _HEAD.size:4 + end - 1]).decode('utf-8')
     return join_ns(sec, nsec), frame, _XYZ.unpack_from(data, off)
+
+
+# The three decoders of the nodes' per-message path (a lockstep step decodes five messages and
+# three /clock stamps; on this 2-core machine each microsecond of Python there costs several
+# of the step, bench/graph.py): one struct call for the leading fields, the checks of
+# :func:`_check` on the values it gives, and its error messages for a short or foreign buffer.
+
+def stamped_numbers(data, type_name: str = POINT_STAMPED) -> tuple:
+    """(t_ns, x, y, z) of a PointStamped / Vector3Stamped (``values`` of the stamped types;
+    the frame is skipped, not decoded)."""
+    try:
+        kind, sec, nsec, n = _STAMPED_HEAD.unpack_from(data)
+        end = 12 + n                                     # payload offset after the frame string
+        x, y, z = _XYZ.unpack_from(data, 4 + end + (-end % 8))
+    except struct.error:
+        _stamped(data, type_name)                       # raises CdrError: what is short
+        raise
+    if kind != b'\x00\x01':
+        _check(data, 0, type_name)
+    return sec * NS + nsec, x, y, z
+
+
+def float64_value(data) -> float:
+    """The value of a std_msgs/Float64."""
+    try:
+        kind, value = _FLOAT64_HEAD.unpack_from(data)
+    except struct.error:
+        _check(data, _FLOAT64.size, FLOAT64)
+        raise
+    if kind != b'\x00\x01':
+        _check(data, 0, FLOAT64)
+    return value
+
+
+def clock_ns(data) -> int:
+    """t_ns of a rosgraph_msgs/Clock."""
+    try:
+        kind, sec, nsec = _CLOCK_HEAD.unpack_from(data)
+    except struct.error:
+        _check(data, _CLOCK.size, CLOCK)
+        raise
+    if kind != b'\x00\x01':
+        _check(data, 0, CLOCK)
+    return sec * NS + nsec
 
 
 @functools.lru_cache(maxsize=None)
@@ -280,13 +338,11 @@ def values(type_name: str, data) -> tuple:
     """The numbers of a message of a FAST_TYPES type: (t_ns, x, y, z) for the stamped
     types, (t_ns,) for Clock, (value,) for Float64."""
     if type_name == FLOAT64:
-        _check(data, _FLOAT64.size, type_name)
-        return (_FLOAT64.unpack_from(data)[1],)
+        return (float64_value(data),)
     if type_name == CLOCK:
-        return (stamp_ns(type_name, data),)
+        return (clock_ns(data),)
     if type_name in STAMPED_TYPES:
-        t, _, xyz = _stamped(data, type_name)
-        return (t, *xyz)
+        return stamped_numbers(data, type_name)
     raise MessageTypeError(f'{type_name}: no fast decoder (types with one: {", ".join(FAST_TYPES)})')
 
 

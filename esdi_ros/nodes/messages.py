@@ -107,19 +107,12 @@ def clock(t_ns: int) -> bytes:
     return cdr.encode_clock(t_ns)
 
 
-def read_clock(data) -> int:
-    """t_ns of a serialized rosgraph_msgs/Clock."""
-    return cdr.stamp_ns(cdr.CLOCK, data)
-
-
-def read_stamped(data) -> tuple:
-    """(t_ns, x, y, z) of a serialized PointStamped / Vector3Stamped."""
-    return cdr.values(cdr.POINT_STAMPED, data)
-
-
-def read_float64(data) -> float:
-    """The value of a serialized std_msgs/Float64."""
-    return cdr.values(cdr.FLOAT64, data)[0]
+#: t_ns of a serialized rosgraph_msgs/Clock
+read_clock = cdr.clock_ns
+#: (t_ns, x, y, z) of a serialized PointStamped / Vector3Stamped
+read_stamped = cdr.stamped_numbers
+#: the value of a serialized std_msgs/Float64
+read_float64 = cdr.float64_value
 
 
 # --- message classes -------------------------------------------------------------------
