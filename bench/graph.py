@@ -17,6 +17,9 @@
      messages between processes with no work per message (8 deliveries and 2 publishes
      without readers a step, against the ring's 4 deliveries), the floor of any separate
      graph with this message pattern;
+   - ``bare 4-process graph + node work``: the same, each message computed as the nodes
+     compute it, with their functions (codecs, kernels, the shared raw time source:
+     ``NodeWork``) but none of their infrastructure (parameters, readiness, timers, status);
    - ``graph separate``: the source-seeking graph (Fig. 4, a = 1) by esdi_ros.launch, one
      process per node;
    - ``graph composed (groups)``: ``--compose plant+sensor,highpass+controller`` (two
@@ -27,7 +30,7 @@
 
    Goals of the issue: graph separate / bare 4-process ring >= 0.70 (the median of the
    runs' ratios, each separate run over the ring run just before it, with their range; the
-   same for the bare 4-process graph, and separate / bare 4-process graph); composed
+   same for the bare 4-process graph with and without the nodes' work); composed
    (single) / separate >= 5, Fig. 4 composed <= 10 s; moonshot composed / bare 1-process
    >= 0.5.
 
@@ -58,6 +61,7 @@ step (start-up excluded).  Tiny run (test_bench.py): ``--steps 200 --repeat 1 --
 from __future__ import annotations
 
 import argparse
+import collections
 import contextlib
 import json
 import math
@@ -194,14 +198,70 @@ def ring_node(role: int, steps: int) -> int:
 BARE_ROLES = ('sensor', 'highpass', 'controller', 'plant')
 
 
-def bare_graph_node(steps: int, role: str | None = None) -> int:
+class NodeWork:
+    """What the package's four nodes compute per message, with the same functions (Fig. 4,
+    a = 1): the CDR codecs of esdi_ros.nodes.messages, the kernels (plant_step, psi,
+    highpass_step, the force law's sample_terms and combine) and the shared raw time source
+    (esdi_ros.nodes.timesource) -- and nothing of their infrastructure (parameters,
+    readiness reports, timers, the stepping machinery's checks, the status channel)."""
+
+    def __init__(self):
+        from esdi_ros.core import scenario
+        from esdi_ros.core.digital import highpass_decay
+        from esdi_ros.core.kernels import highpass_step, plant_step
+        from esdi_ros.nodes import messages
+        sc = scenario.load(ROOT / 'config' / 'fig4_disk_a1.yaml')
+        self.m, self.h = messages, sc.h
+        self.field, self.law, self.coefficients = sc.field(), sc.force_law(), sc.plant_step().coefficients
+        self.plant_step, self.highpass_step = plant_step, highpass_step
+        self.decay = highpass_decay(sc.node('highpass')['omega_h'], sc.h)
+        plant = sc.node('plant')
+        self.k, self.eta = 0, float(sc.node('highpass')['eta0'])
+        self.q, self.v = (tuple(float(x) for x in plant[key]) for key in ('initial_position', 'initial_velocity'))
+        self.stamps, self.signals = collections.deque(), collections.deque()
+
+    def sample(self) -> tuple:                  # the plant's (position, /clock, velocity) of step k
+        ns = self.m.step_stamp_ns(self.k, self.h)
+        return (self.m.stamped(ns, *self.q), self.m.clock(ns), self.m.stamped(ns, *self.v))
+
+    def force(self, data):                      # the plant: one step under the force
+        _, f1, f2, _ = self.m.read_stamped(data)
+        (q1, q2), (v1, v2) = self.q, self.v
+        q1, q2, v1, v2 = self.plant_step(q1, q2, v1, v2, f1, f2, self.coefficients)
+        self.q, self.v, self.k = (q1, q2), (v1, v2), self.k + 1
+
+    def signal(self, data) -> bytes:            # the sensor
+        _, x, y, _ = self.m.read_stamped(data)
+        return self.m.float64(self.field.psi_point((x, y)))
+
+    def highpass(self, data) -> tuple:          # the highpass: (signal_hp, eta)
+        y, eta = self.m.read_float64(data), self.eta
+        self.eta = self.highpass_step(eta, y, self.decay)
+        return self.m.float64(y - eta), self.m.float64(eta)
+
+    def position(self, data):                   # the controller, on position k
+        t_ns = self.m.read_stamped(data)[0]
+        self.stamps.append((t_ns, self.law.sample_terms(self.m.sample_index(t_ns, self.h), self.h)))
+
+    def signal_hp(self, data):                  # the controller, on signal_hp k
+        self.signals.append(self.m.read_float64(data))
+
+    def pair(self) -> bytes:                    # the controller's force of the oldest pair
+        t_ns, terms = self.stamps.popleft()
+        return self.m.stamped(t_ns, *self.law.combine(terms, self.signals.popleft()))
+
+
+def bare_graph_node(steps: int, role: str | None = None, work: bool = False) -> int:
     """The bare graph: four rclpy nodes with the graph's messages per step (module
     docstring), raw.  ``role`` None: all four in this process on one executor (the bare
     1-process graph); a name of :data:`BARE_ROLES`: that node alone in this process (the
-    bare 4-process graph; the other three run in their own).  The process with the plant
-    prints the steps/s of ``steps`` steps; the others forward until SIGINT."""
+    bare 4-process graph; the other three run in their own).  ``work``: each message is
+    computed as the package's node computes it (:class:`NodeWork`) instead of fixed bytes,
+    and the nodes on /clock follow it through the package's time source.  The process with
+    the plant prints the steps/s of ``steps`` steps; the others forward until SIGINT."""
     import rclpy
     from geometry_msgs.msg import PointStamped, Vector3Stamped
+    from rclpy.parameter import Parameter
     from rclpy.serialization import serialize_message
     from rosgraph_msgs.msg import Clock
     from std_msgs.msg import Float64, Header
@@ -209,7 +269,9 @@ def bare_graph_node(steps: int, role: str | None = None) -> int:
     stop = init_ros()
     qos = data_qos()
     roles = BARE_ROLES if role is None else (role,)
-    node = {r: rclpy.create_node(r) for r in roles}
+    sim = [Parameter('use_sim_time', value=True)] if work else []
+    node = {r: rclpy.create_node(r, parameter_overrides=[] if r == 'plant' else sim) for r in roles}
+    w = NodeWork() if work else None
     header = Header(frame_id='world')
     clock_b = serialize_message(Clock())
     point_b = serialize_message(PointStamped(header=header))
@@ -232,11 +294,14 @@ def bare_graph_node(steps: int, role: str | None = None) -> int:
         velocity_pub = publisher('plant', Vector3Stamped, 'velocity', 0)
 
         def plant_step():
-            position_pub.publish(point_b)          # the plant's order (esdi_ros/nodes/plant.py)
-            clock_pub.publish(clock_b)
-            velocity_pub.publish(vector_b)
+            position, clock, velocity = w.sample() if w else (point_b, clock_b, vector_b)
+            position_pub.publish(position)         # the plant's order (esdi_ros/nodes/plant.py)
+            clock_pub.publish(clock)
+            velocity_pub.publish(velocity)
 
-        def on_force(_):
+        def on_force(data):
+            if w:
+                w.force(data)
             state['k'] += 1
             if state['k'] >= steps:
                 state['t1'] = time.monotonic()
@@ -245,14 +310,15 @@ def bare_graph_node(steps: int, role: str | None = None) -> int:
         subscribe('plant', Vector3Stamped, 'force', on_force)
     if 'sensor' in node:
         signal_pub = publisher('sensor', Float64, 'signal', 1)
-        subscribe('sensor', PointStamped, 'position', lambda _: signal_pub.publish(float_b))
+        subscribe('sensor', PointStamped, 'position', lambda d: signal_pub.publish(w.signal(d) if w else float_b))
     if 'highpass' in node:
         hp_pub = publisher('highpass', Float64, 'signal_hp', 1)
         eta_pub = publisher('highpass', Float64, 'eta', 0)
 
-        def on_signal(_):
-            hp_pub.publish(float_b)                # the highpass's order (esdi_ros/nodes/highpass.py)
-            eta_pub.publish(float_b)
+        def on_signal(data):
+            hp, eta = w.highpass(data) if w else (float_b, float_b)
+            hp_pub.publish(hp)                     # the highpass's order (esdi_ros/nodes/highpass.py)
+            eta_pub.publish(eta)
         subscribe('highpass', Float64, 'signal', on_signal)
     if 'controller' in node:
         force_pub = publisher('controller', Vector3Stamped, 'force', 1)
@@ -260,19 +326,29 @@ def bare_graph_node(steps: int, role: str | None = None) -> int:
         def pair():                               # the controller: a force per (position, signal_hp)
             if min(state['positions'], state['hp']) > state['forces']:
                 state['forces'] += 1
-                force_pub.publish(vector_b)
+                force_pub.publish(w.pair() if w else vector_b)
 
-        def on_position(_):
+        def on_position(data):
+            if w:
+                w.position(data)
             state['positions'] += 1
             pair()
 
-        def on_hp(_):
+        def on_hp(data):
+            if w:
+                w.signal_hp(data)
             state['hp'] += 1
             pair()
         subscribe('controller', PointStamped, 'position', on_position)
         subscribe('controller', Float64, 'signal_hp', on_hp)
-    for r in set(node) - {'plant'}:
-        subscribe(r, Clock, '/clock', lambda _: None)
+    on_clock = [n for r, n in node.items() if r != 'plant']
+    if w:                                         # the nodes' shared raw time source
+        from esdi_ros.nodes import timesource
+        timesource.share(on_clock)
+        subs.extend(n._time_source._clock_sub for n in on_clock[:1])
+    else:
+        for n in on_clock:
+            subs.append(n.create_subscription(Clock, '/clock', lambda _: None, qos, raw=True))
 
     def matched():
         """Own endpoints matched, and (the plant) every link of the graph in the ROS graph:
@@ -383,11 +459,13 @@ def bare_graph(steps: int) -> float:
     return float(measure(['--bare-graph-node', steps]))
 
 
-def bare_graph_processes(steps: int) -> float:
-    """The bare graph as four processes (one node each), the plant started last."""
+def bare_graph_processes(steps: int, work: bool = False) -> float:
+    """The bare graph as four processes (one node each), the plant started last; ``work``:
+    with the nodes' work per message (:class:`NodeWork`)."""
     *others, plant = BARE_ROLES
-    return float(measure(['--bare-graph-node', steps, plant],
-                         others=[['--bare-graph-node', steps, r] for r in others]))
+    extra = ['work'] if work else []
+    return float(measure(['--bare-graph-node', steps, plant, *extra],
+                         others=[['--bare-graph-node', steps, r, *extra] for r in others]))
 
 
 def graph_summary(sc, compose=None) -> dict:
@@ -420,6 +498,7 @@ def lockstep_cases(sc, steps: int) -> list:
     return [                      # the ring, the bare 4-process graph and separate one after the other
         ('bare 4-process ring', lambda: bare_ring(steps)),
         ('bare 4-process graph', lambda: bare_graph_processes(steps)),
+        ('bare 4-process graph + node work', lambda: bare_graph_processes(steps, work=True)),
         ('graph separate', lambda: graph_rate(lock)),
         ('bare 1-process graph', lambda: bare_graph(steps)),
         ('graph composed (groups)', lambda: graph_rate(lock, 'plant+sensor,highpass+controller')),
@@ -473,17 +552,17 @@ def separate_goal(rates: dict) -> str:
     between minutes), with the same for the bare 4-process graph, which sends the graph's
     messages between four processes and does nothing else: the floor of any separate graph
     with this message pattern."""
-    def pairs(label):
+    def pairs(label):             # (median, min, max) of the runs' label / ring
         r = [x / ring for x, ring in zip(rates[label], rates['bare 4-process ring'])]
         return statistics.median(r), min(r), max(r)
     g, lo, hi = pairs('graph separate')
     b, blo, bhi = pairs('bare 4-process graph')
-    own = statistics.median(x / y for x, y in zip(rates['graph separate'], rates['bare 4-process graph']))
+    w, wlo, whi = pairs('bare 4-process graph + node work')
     n = len(rates['graph separate'])
     return (f'  goal: graph separate / bare 4-process ring = {g:.2f} (>= 0.70: {"met" if g >= 0.7 else "NOT met"}; '
             f'median of {n} run(s), each over the ring just before it: {lo:.2f}-{hi:.2f})\n'
-            f'  floor: bare 4-process graph / bare 4-process ring = {b:.2f} ({blo:.2f}-{bhi:.2f}; the graph\'s '
-            f'messages, no work); graph separate / bare 4-process graph = {own:.2f}\n')
+            f'  floor: bare 4-process graph / bare 4-process ring = {b:.2f} ({blo:.2f}-{bhi:.2f}: the graph\'s '
+            f'messages, no work); with the nodes\' work per message {w:.2f} ({wlo:.2f}-{whi:.2f})\n')
 
 
 def _num(x, fmt: str) -> str:
@@ -504,8 +583,8 @@ def main(argv=None) -> int:
     if args.ring_node:
         return ring_node(*args.ring_node)
     if args.bare_graph_node:
-        steps, *role = args.bare_graph_node
-        return bare_graph_node(int(steps), *role)
+        steps, *role = args.bare_graph_node          # steps [role [work]]
+        return bare_graph_node(int(steps), *role[:1], work=role[1:] == ['work'])
     if args.timer_node:
         return timer_node(*args.timer_node)
     if args.deadline_node:

@@ -90,7 +90,8 @@ def test_graph_bench():
     out = run_bench('graph.py', '--steps', 200, '--repeat', 1, '--realtime', 0.3)
     assert f'ROS_DOMAIN_ID {os.environ["ROS_DOMAIN_ID"]}' in out
     assert 'ratio to ring' in out and 'ratio to 1-process' in out
-    lock = {k: row(out, k, 3) for k in ('bare 4-process ring', 'bare 4-process graph', 'bare 1-process graph',
+    lock = {k: row(out, k, 3) for k in ('bare 4-process ring', 'bare 4-process graph', 'bare 4-process graph + node work',
+                                        'bare 1-process graph',
                                         'graph separate',
                                         'graph composed (groups)', 'graph composed (single, DDS)',
                                         'graph composed (single)')}
@@ -98,8 +99,9 @@ def test_graph_bench():
     assert lock['bare 4-process ring'][1] == 1.0 and lock['bare 1-process graph'][2] == 1.0
     goal = row(out, 'goal: graph separate / bare 4-process ring =', 4)   # median, 0.70, runs, range
     assert goal[0] > 0 and goal[0] == pytest.approx(lock['graph separate'][0] / lock['bare 4-process ring'][0], abs=0.006)
-    floor = row(out, 'floor: bare 4-process graph / bare 4-process ring =', 4)
+    floor = row(out, 'floor: bare 4-process graph / bare 4-process ring =', 6)   # ratio, range, with work, range
     assert floor[0] == pytest.approx(lock['bare 4-process graph'][1], abs=0.006)   # one run: the table's ratio
+    assert floor[3] == pytest.approx(lock['bare 4-process graph + node work'][1], abs=0.006)
 
     assert 'late_fraction' in out and 'force_age_mean' in out
     for label, rate in (('bare timer 200 Hz', 200), ('bare timer 200 Hz, 2 busy', 200),
