@@ -9,7 +9,7 @@
      bytes round a ring (the transport's limit between processes here);
    - ``bare 1-process graph``: four bare rclpy nodes (plant, sensor, highpass, controller)
      in one process on one executor with the graph's message pattern per step: /clock to
-     3 subscribers, position to 2, velocity to none; signal, eta, signal_hp; force when
+     3 subscribers (best effort, depth 1: rclpy's TimeSource QoS), position to 2, velocity to none; signal, eta, signal_hp; force when
      the controller has the step's position and signal_hp -- raw subscriptions,
      pre-serialized bytes, published in the nodes' order (the transport's limit inside one
      process);
@@ -29,8 +29,9 @@
      (``ESDI_INTRAPROCESS=0``).
 
    Goals of the issue: graph separate / bare 4-process ring >= 0.70 (the median of the
-   runs' ratios, each separate run over the ring run just before it, with their range; the
-   same for the bare 4-process graph with and without the nodes' work); composed
+   runs' ratios, each separate run over the ring run of the same repeat, with their range;
+   beside it, not a goal, the same ratios of the bare 4-process graph with and without the
+   nodes' work); composed
    (single) / separate >= 5, Fig. 4 composed <= 10 s; moonshot composed / bare 1-process
    >= 0.5.
 
@@ -94,6 +95,11 @@ def data_qos():
     from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
     return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=DEPTH, reliability=ReliabilityPolicy.RELIABLE,
                       durability=DurabilityPolicy.VOLATILE)
+
+
+def step_timeout(steps: int) -> float:
+    """How long (s) a bare run of ``steps`` steps may take: at 50 steps/s, or 60 s, the longer."""
+    return max(MATCH_TIMEOUT, steps / 50.0)
 
 
 def spin_until(ex, done, stop: threading.Event, timeout: float = math.inf) -> bool:
@@ -183,7 +189,9 @@ def ring_node(role: int, steps: int) -> int:
             spin_until(ex, lambda: time.monotonic() > t, stop)
             state['t0'] = time.monotonic()
             pub.publish(serialize_message(Float64(data=1.0)))
-            code = 0 if spin_until(ex, lambda: state['done'], stop) else 1
+            code = 0 if spin_until(ex, lambda: state['done'], stop, step_timeout(steps)) else 1
+            if code:
+                print(f'ring: stopped at round trip {state["k"]} of {steps} (a message lost?)', file=sys.stderr)
         else:
             spin_until(ex, lambda: False, stop)
     finally:
@@ -234,10 +242,12 @@ class NodeWork:
         _, x, y, _ = self.m.read_stamped(data)
         return self.m.float64(self.field.psi_point((x, y)))
 
-    def highpass(self, data) -> tuple:          # the highpass: (signal_hp, eta)
-        y, eta = self.m.read_float64(data), self.eta
-        self.eta = self.highpass_step(eta, y, self.decay)
-        return self.m.float64(y - eta), self.m.float64(eta)
+    def highpass(self, data) -> tuple:          # the highpass: (signal_hp, eta); then advance()
+        self.y = y = self.m.read_float64(data)
+        return self.m.float64(y - self.eta), self.m.float64(self.eta)
+
+    def advance(self):                          # the highpass, after its publishes: eta_(k+1)
+        self.eta = self.highpass_step(self.eta, self.y, self.decay)
 
     def position(self, data):                   # the controller, on position k
         t_ns = self.m.read_stamped(data)[0]
@@ -262,10 +272,14 @@ def bare_graph_node(steps: int, role: str | None = None, work: bool = False) -> 
     import rclpy
     from geometry_msgs.msg import PointStamped, Vector3Stamped
     from rclpy.parameter import Parameter
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
     from rclpy.serialization import serialize_message
     from rosgraph_msgs.msg import Clock
     from std_msgs.msg import Float64, Header
 
+    if role is not None and role not in BARE_ROLES:
+        print(f'--bare-graph-node: role {role!r}: expected one of {", ".join(BARE_ROLES)}', file=sys.stderr)
+        return 2
     stop = init_ros()
     qos = data_qos()
     roles = BARE_ROLES if role is None else (role,)
@@ -319,6 +333,8 @@ def bare_graph_node(steps: int, role: str | None = None, work: bool = False) -> 
             hp, eta = w.highpass(data) if w else (float_b, float_b)
             hp_pub.publish(hp)                     # the highpass's order (esdi_ros/nodes/highpass.py)
             eta_pub.publish(eta)
+            if w:
+                w.advance()
         subscribe('highpass', Float64, 'signal', on_signal)
     if 'controller' in node:
         force_pub = publisher('controller', Vector3Stamped, 'force', 1)
@@ -346,9 +362,10 @@ def bare_graph_node(steps: int, role: str | None = None, work: bool = False) -> 
         from esdi_ros.nodes import timesource
         timesource.share(on_clock)
         subs.extend(n._time_source._clock_sub for n in on_clock[:1])
-    else:
+    else:                                         # with the QoS of rclpy's TimeSource, as the nodes'
+        clock_qos = QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT)
         for n in on_clock:
-            subs.append(n.create_subscription(Clock, '/clock', lambda _: None, qos, raw=True))
+            subs.append(n.create_subscription(Clock, '/clock', lambda _: None, clock_qos, raw=True))
 
     def matched():
         """Own endpoints matched, and (the plant) every link of the graph in the ROS graph:
@@ -375,7 +392,8 @@ def bare_graph_node(steps: int, role: str | None = None, work: bool = False) -> 
             spin_until(ex, lambda: time.monotonic() > t, stop)
         t0 = time.monotonic()
         plant_step()
-        if not spin_until(ex, lambda: state['t1'] is not None, stop):
+        if not spin_until(ex, lambda: state['t1'] is not None, stop, step_timeout(steps)):
+            print(f'bare graph: stopped at step {state["k"]} of {steps} (a message lost?)', file=sys.stderr)
             return 1
         print(f'{steps / (state["t1"] - t0):.1f}', flush=True)
         return 0
@@ -548,10 +566,11 @@ def realtime_goals(rows: dict) -> str:
 
 def separate_goal(rates: dict) -> str:
     """The goal graph separate >= 0.7 x the ring, as the median of the runs' ratios (each
-    separate run over the ring run measured just before it: this machine's speed drifts
-    between minutes), with the same for the bare 4-process graph, which sends the graph's
-    messages between four processes and does nothing else: the floor of any separate graph
-    with this message pattern."""
+    separate run over the ring run of the same repeat, measured first, with only the two
+    bare 4-process rows between them: this machine's speed drifts between minutes), and the
+    same ratios for the bare 4-process graph (the graph's messages between four processes
+    and nothing else: the floor of any separate graph with this message pattern), with and
+    without the nodes' work."""
     def pairs(label):             # (median, min, max) of the runs' label / ring
         r = [x / ring for x, ring in zip(rates[label], rates['bare 4-process ring'])]
         return statistics.median(r), min(r), max(r)
@@ -560,7 +579,7 @@ def separate_goal(rates: dict) -> str:
     w, wlo, whi = pairs('bare 4-process graph + node work')
     n = len(rates['graph separate'])
     return (f'  goal: graph separate / bare 4-process ring = {g:.2f} (>= 0.70: {"met" if g >= 0.7 else "NOT met"}; '
-            f'median of {n} run(s), each over the ring just before it: {lo:.2f}-{hi:.2f})\n'
+            f'median of {n} run(s), each over the ring of its repeat: {lo:.2f}-{hi:.2f})\n'
             f'  floor: bare 4-process graph / bare 4-process ring = {b:.2f} ({blo:.2f}-{bhi:.2f}: the graph\'s '
             f'messages, no work); with the nodes\' work per message {w:.2f} ({wlo:.2f}-{whi:.2f})\n')
 
@@ -576,15 +595,17 @@ def main(argv=None) -> int:
     ap.add_argument('--realtime', type=float, default=10.0, metavar='SECONDS',
                     help='wall (= simulated) seconds of each realtime row (default 10; 0: skip)')
     ap.add_argument('--ring-node', nargs=2, type=int, help=argparse.SUPPRESS)
-    ap.add_argument('--bare-graph-node', nargs='+', help=argparse.SUPPRESS)   # steps [role]
+    ap.add_argument('--bare-graph-node', nargs='+', help=argparse.SUPPRESS)   # steps [role [work]]
     ap.add_argument('--timer-node', nargs=2, type=float, help=argparse.SUPPRESS)
     ap.add_argument('--deadline-node', nargs=3, type=float, help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
     if args.ring_node:
         return ring_node(*args.ring_node)
     if args.bare_graph_node:
-        steps, *role = args.bare_graph_node          # steps [role [work]]
-        return bare_graph_node(int(steps), *role[:1], work=role[1:] == ['work'])
+        steps, *rest = args.bare_graph_node          # steps [role [work]]
+        if len(rest) > 2 or rest[1:] not in ([], ['work']):
+            ap.error(f'--bare-graph-node {" ".join(args.bare_graph_node)}: expected STEPS [ROLE [work]]')
+        return bare_graph_node(int(steps), *rest[:1], work=rest[1:] == ['work'])
     if args.timer_node:
         return timer_node(*args.timer_node)
     if args.deadline_node:

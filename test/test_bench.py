@@ -98,7 +98,7 @@ def test_graph_bench():
     assert all(v[0] > 0 and v[1] > 0 and v[2] > 0 for v in lock.values())   # steps/s and both ratios
     assert lock['bare 4-process ring'][1] == 1.0 and lock['bare 1-process graph'][2] == 1.0
     goal = row(out, 'goal: graph separate / bare 4-process ring =', 4)   # median, 0.70, runs, range
-    assert goal[0] > 0 and goal[0] == pytest.approx(lock['graph separate'][0] / lock['bare 4-process ring'][0], abs=0.006)
+    assert goal[0] > 0 and goal[0] == pytest.approx(lock['graph separate'][1], abs=0.006)   # one run: the table's
     floor = row(out, 'floor: bare 4-process graph / bare 4-process ring =', 6)   # ratio, range, with work, range
     assert floor[0] == pytest.approx(lock['bare 4-process graph'][1], abs=0.006)   # one run: the table's ratio
     assert floor[3] == pytest.approx(lock['bare 4-process graph + node work'][1], abs=0.006)

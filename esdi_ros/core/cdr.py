@@ -20,10 +20,11 @@ This module gives, for any message type installed as a ``.msg`` file:
 
 and, for the four types above, CDR encoding (:func:`encode_stamped`,
 :func:`encode_float64`, :func:`encode_clock`) and decoding (:func:`decode`,
-:func:`stamp_ns`) with ``struct``.  The encoding is XCDR1 little endian with the
+:func:`stamp_ns`; the numbers alone, for the nodes' per-message path:
+:func:`stamped_numbers`, :func:`float64_value`, :func:`clock_ns`) with ``struct``.  The encoding is XCDR1 little endian with the
 encapsulation header ``00 01 00 00`` and zero padding: byte-identical to ``mcap_ros2``
 and ``rosbags`` and, apart from the padding bytes (which rclpy / Fast CDR leave
-uninitialized), to ``rclpy.serialization.serialize_message`` (test_bag_cdr.py).  It is
+uninitialized), to ``rclpy.serialization.serialize_message`` (test/test_bag.py).  It is
 ~50x faster than the generic serializers, which matters for a 280 000-message bag.
 Other types decode through ``mcap_ros2``'s dynamic decoder (:func:`decoder_for`).
 
@@ -233,10 +234,10 @@ def _stamped(data, type_name):
     return join_ns(sec, nsec), frame, _XYZ.unpack_from(data, off)
 
 
-# The three decoders of the nodes' per-message path (a lockstep step decodes five messages and
-# three /clock stamps; on this 2-core machine each microsecond of Python there costs several
-# of the step, bench/graph.py): one struct call for the leading fields, the checks of
-# :func:`_check` on the values it gives, and its error messages for a short or foreign buffer.
+# The three decoders of the nodes' per-message path (a lockstep step of the separate graph
+# decodes five messages and three /clock stamps): a struct call for the leading fields (and
+# one for x, y, z), the checks of :func:`_check` on what it gives, and _check's error messages
+# for a short or foreign buffer -- about 4x faster than decode() (README, Benchmarks).
 
 def stamped_numbers(data, type_name: str = POINT_STAMPED) -> tuple:
     """(t_ns, x, y, z) of a PointStamped / Vector3Stamped (``values`` of the stamped types;
@@ -246,20 +247,20 @@ def stamped_numbers(data, type_name: str = POINT_STAMPED) -> tuple:
         end = 12 + n                                     # payload offset after the frame string
         x, y, z = _XYZ.unpack_from(data, 4 + end + (-end % 8))
     except struct.error:
-        _stamped(data, type_name)                       # raises CdrError: what is short
-        raise
-    if kind != b'\x00\x01':
-        _check(data, 0, type_name)
-    return sec * NS + nsec, x, y, z
+        pass
+    else:
+        if kind != b'\x00\x01':
+            _check(data, 0, type_name)                  # raises CdrError: not little endian
+        return sec * NS + nsec, x, y, z
+    _stamped(data, type_name)                           # a short buffer: raises CdrError naming its size
+    raise CdrError(f'{type_name}: CDR buffer of {len(data)} bytes is too short')
 
 
 def float64_value(data) -> float:
     """The value of a std_msgs/Float64."""
-    try:
-        kind, value = _FLOAT64_HEAD.unpack_from(data)
-    except struct.error:
-        _check(data, _FLOAT64.size, FLOAT64)
-        raise
+    if len(data) < _FLOAT64.size:
+        _check(data, _FLOAT64.size, FLOAT64)            # raises CdrError
+    kind, value = _FLOAT64_HEAD.unpack_from(data)
     if kind != b'\x00\x01':
         _check(data, 0, FLOAT64)
     return value
@@ -267,11 +268,9 @@ def float64_value(data) -> float:
 
 def clock_ns(data) -> int:
     """t_ns of a rosgraph_msgs/Clock."""
-    try:
-        kind, sec, nsec = _CLOCK_HEAD.unpack_from(data)
-    except struct.error:
-        _check(data, _CLOCK.size, CLOCK)
-        raise
+    if len(data) < _CLOCK.size:
+        _check(data, _CLOCK.size, CLOCK)                # raises CdrError
+    kind, sec, nsec = _CLOCK_HEAD.unpack_from(data)
     if kind != b'\x00\x01':
         _check(data, 0, CLOCK)
     return sec * NS + nsec
