@@ -9,8 +9,9 @@
      bytes round a ring (the transport's limit between processes here);
    - ``bare 1-process graph``: four bare rclpy nodes (plant, sensor, highpass, controller)
      in one process on one executor with the graph's message pattern per step: /clock to
-     3 subscribers (best effort, depth 1: rclpy's TimeSource QoS), position to 2, velocity to none; signal, eta, signal_hp; force when
-     the controller has the step's position and signal_hp -- raw subscriptions,
+     3 subscribers (best effort, depth 1: rclpy's TimeSource QoS), position to 2, velocity
+     to none; signal, eta, signal_hp; force when the controller has the step's position and
+     signal_hp -- raw subscriptions,
      pre-serialized bytes, published in the nodes' order (the transport's limit inside one
      process);
    - ``bare 4-process graph``: the same four bare nodes, one process each: the graph's

@@ -21,9 +21,9 @@ This module gives, for any message type installed as a ``.msg`` file:
 and, for the four types above, CDR encoding (:func:`encode_stamped`,
 :func:`encode_float64`, :func:`encode_clock`) and decoding (:func:`decode`,
 :func:`stamp_ns`; the numbers alone, for the nodes' per-message path:
-:func:`stamped_numbers`, :func:`float64_value`, :func:`clock_ns`) with ``struct``.  The encoding is XCDR1 little endian with the
-encapsulation header ``00 01 00 00`` and zero padding: byte-identical to ``mcap_ros2``
-and ``rosbags`` and, apart from the padding bytes (which rclpy / Fast CDR leave
+:func:`stamped_numbers`, :func:`float64_value`, :func:`clock_ns`) with ``struct``.  The
+encoding is XCDR1 little endian with the encapsulation header ``00 01 00 00`` and zero
+padding: byte-identical to ``mcap_ros2`` and ``rosbags`` and, apart from the padding bytes (which rclpy / Fast CDR leave
 uninitialized), to ``rclpy.serialization.serialize_message`` (test/test_bag.py).  It is
 ~50x faster than the generic serializers, which matters for a 280 000-message bag.
 Other types decode through ``mcap_ros2``'s dynamic decoder (:func:`decoder_for`).
