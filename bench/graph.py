@@ -11,9 +11,8 @@
      in one process on one executor with the graph's message pattern per step: /clock to
      3 subscribers (best effort, depth 1: rclpy's TimeSource QoS), position to 2, velocity
      to none; signal, eta, signal_hp; force when the controller has the step's position and
-     signal_hp -- raw subscriptions,
-     pre-serialized bytes, published in the nodes' order (the transport's limit inside one
-     process);
+     signal_hp -- raw subscriptions, pre-serialized bytes, published in the nodes' order
+     (the transport's limit inside one process);
    - ``bare 4-process graph``: the same four bare nodes, one process each: the graph's
      messages between processes with no work per message (8 deliveries and 2 publishes
      without readers a step, against the ring's 4 deliveries), the floor of any separate
@@ -32,9 +31,8 @@
    Goals of the issue: graph separate / bare 4-process ring >= 0.70 (the median of the
    runs' ratios, each separate run over the ring run of the same repeat, with their range;
    beside it, not a goal, the same ratios of the bare 4-process graph with and without the
-   nodes' work); composed
-   (single) / separate >= 5, Fig. 4 composed <= 10 s; moonshot composed / bare 1-process
-   >= 0.5.
+   nodes' work); composed (single) / separate >= 5, Fig. 4 composed <= 10 s; moonshot
+   composed / bare 1-process >= 0.5.
 
 2. realtime, ``--realtime`` seconds per row, quiet and with 2 busy processes (``python -c
    'while True: pass'``, started and stopped by the bench): a bare timer in one process

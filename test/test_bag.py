@@ -118,8 +118,8 @@ def test_decode_arrays_agrees_with_one_by_one():
 
 
 def test_fast_decoders_agree_with_decode_and_refuse_bad_buffers():
-    """The nodes' per-message decoders (cdr.stamped_numbers, float64_value, clock_ns: one
-    struct call each) give decode()'s numbers for every frame_id length up to 17 (each
+    """The nodes' per-message decoders (cdr.stamped_numbers, float64_value, clock_ns: a
+    struct call for the leading fields) give decode()'s numbers for every frame_id length up to 17 (each
     padding case twice) and random values, and name the type and the fault of a short or
     big-endian buffer as decode() does."""
     rng = np.random.default_rng(8)

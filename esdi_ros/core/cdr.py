@@ -23,8 +23,9 @@ and, for the four types above, CDR encoding (:func:`encode_stamped`,
 :func:`stamp_ns`; the numbers alone, for the nodes' per-message path:
 :func:`stamped_numbers`, :func:`float64_value`, :func:`clock_ns`) with ``struct``.  The
 encoding is XCDR1 little endian with the encapsulation header ``00 01 00 00`` and zero
-padding: byte-identical to ``mcap_ros2`` and ``rosbags`` and, apart from the padding bytes (which rclpy / Fast CDR leave
-uninitialized), to ``rclpy.serialization.serialize_message`` (test/test_bag.py).  It is
+padding: byte-identical to ``mcap_ros2`` and ``rosbags`` and, apart from the padding
+bytes (which rclpy / Fast CDR leave uninitialized), to
+``rclpy.serialization.serialize_message`` (test/test_bag.py).  It is
 ~50x faster than the generic serializers, which matters for a 280 000-message bag.
 Other types decode through ``mcap_ros2``'s dynamic decoder (:func:`decoder_for`).
 
@@ -219,6 +220,7 @@ def _check(data, size, type_name):
 
 
 # the leading fields of the fast types, the 4-byte encapsulation header's first 2 bytes included
+_LITTLE_ENDIAN = ENCAPSULATION[:2]                      # those 2 bytes of CDR little endian
 _CLOCK_HEAD = struct.Struct('<2s2xiI')                  # kind, sec, nanosec
 _FLOAT64_HEAD = struct.Struct('<2s2xd')                 # kind, data
 _STAMPED_HEAD = struct.Struct('<2s2xiII')               # kind, stamp.sec, stamp.nanosec, len(frame_id) + 1
@@ -249,7 +251,7 @@ def stamped_numbers(data, type_name: str = POINT_STAMPED) -> tuple:
     except struct.error:
         pass
     else:
-        if kind != b'\x00\x01':
+        if kind != _LITTLE_ENDIAN:
             _check(data, 0, type_name)                  # raises CdrError: not little endian
         return sec * NS + nsec, x, y, z
     _stamped(data, type_name)                           # a short buffer: raises CdrError naming its size
@@ -261,7 +263,7 @@ def float64_value(data) -> float:
     if len(data) < _FLOAT64.size:
         _check(data, _FLOAT64.size, FLOAT64)            # raises CdrError
     kind, value = _FLOAT64_HEAD.unpack_from(data)
-    if kind != b'\x00\x01':
+    if kind != _LITTLE_ENDIAN:
         _check(data, 0, FLOAT64)
     return value
 
@@ -271,7 +273,7 @@ def clock_ns(data) -> int:
     if len(data) < _CLOCK.size:
         _check(data, _CLOCK.size, CLOCK)                # raises CdrError
     kind, sec, nsec = _CLOCK_HEAD.unpack_from(data)
-    if kind != b'\x00\x01':
+    if kind != _LITTLE_ENDIAN:
         _check(data, 0, CLOCK)
     return sec * NS + nsec
 
