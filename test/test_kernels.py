@@ -25,9 +25,10 @@ def _grid_field():
     import tempfile
     x = np.linspace(-5.0, 5.0, 101)
     X, Y = np.meshgrid(x, x)
-    path = os.path.join(tempfile.mkdtemp(prefix='esdi-kernels-'), 'grid.npy')
-    np.save(path, fields.PaperField2D().psi(np.stack([X, Y], -1)) + 0.05 * X - 0.02 * Y)
-    return fields.GridField(file=path, origin=(-5.0, -5.0), resolution=0.1, outside='clamp')
+    with tempfile.TemporaryDirectory(prefix='esdi-kernels-') as tmp:   # GridField loads the file at once
+        path = os.path.join(tmp, 'grid.npy')
+        np.save(path, fields.PaperField2D().psi(np.stack([X, Y], -1)) + 0.05 * X - 0.02 * Y)
+        return fields.GridField(file=path, origin=(-5.0, -5.0), resolution=0.1, outside='clamp')
 
 
 FIELDS = {

@@ -46,7 +46,8 @@ def test_a_session_that_leaks_fails_and_is_cleaned_up(tmp_path, config_dir):
         config=str(config_dir / 'fig4_disk_a1.yaml'), locks=str(locks), pidfile=str(pidfile)))
     r = subprocess.run([sys.executable, '-m', 'pytest', '-q', '-p', 'no:cacheprovider', '--rootdir', str(tmp_path),
                         str(tmp_path / 'test_leaky.py')], capture_output=True, text=True, timeout=300, cwd=tmp_path,
-                       env={**os.environ, 'ESDI_LEAKS_FATAL': '1'})
+                       env={**os.environ, 'ESDI_LEAKS_FATAL': '1',
+                            'TMPDIR': str(tmp_path)})     # its ROS log dir, kept as it fails, in tmp_path
     assert r.returncode == 1, r.stdout + r.stderr
     assert '2 passed' in r.stdout and 'left behind by the test session' in r.stdout, r.stdout
     owned = locks.read_text().split()
