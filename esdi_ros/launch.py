@@ -62,7 +62,7 @@ Ctrl-C / SIGTERM, the same stop sequence runs at once; if the launcher itself is
 each process gets SIGTERM from the kernel (PR_SET_PDEATHSIG).  When every process has
 ended, killed or not, the Fast DDS shared-memory files (``/dev/shm/fastrtps_*``) that any
 of them owned and left are removed unless another process still uses them (see
-:func:`owned_shm`; :func:`kill_and_clean` does the same for processes a caller kills).  The SIGINT and
+:mod:`esdi_ros.shm`; :func:`kill_and_clean` does the same for processes a caller kills).  The SIGINT and
 SIGTERM handlers are installed whatever the launcher inherited (SIGINT ignored: a
 background job of a shell without job control).  The result names the node that failed
 (from its ``error`` event; a composed process that died without one is named with its
@@ -89,6 +89,7 @@ import yaml
 from .core.errors import EsdiError, ParameterError
 from .core.fleet import Fleet, as_fleet
 from .core.scenario import Scenario
+from .shm import owned_shm, remove_stale_shm, shm_files
 
 #: highest ROS_DOMAIN_ID that Fast DDS accepts with its default port parameters
 MAX_DOMAIN_ID = 232
@@ -266,109 +267,6 @@ def discovery_range(value=None, env=None) -> str:
     return value
 
 
-# --- shared-memory files of killed processes -----------------------------------------------
-#
-# Fast DDS's shared-memory transport keeps, per participant, a segment
-# /dev/shm/fastrtps_<id> and, per listening port, /dev/shm/fastrtps_port<N>, each with a
-# lock file <name>_el that the owner holds open, and per port a named mutex
-# /dev/shm/sem.fastrtps_port<N>_mutex.  SIGINT/SIGTERM clean them up; SIGKILL leaves them
-# (0.5 MB a participant).  Ports are of two kinds: those of the run's domain
-# (7400 + 250 d + ...) and 7000 + participant index, which participants of *every* domain on
-# the machine open and which Fast DDS removes when its count of users drops to zero.  A
-# user that was killed is never subtracted, and two processes of different runs that close
-# the same port at the same moment can both miss the last decrement (seen once in a few
-# hundred runs of the test suite): the file then stays, though no one uses it.  So the
-# launcher, when all its processes have ended, removes every file its processes owned
-# (they held the _el open) that still exists and that no live process maps or has open --
-# what ``fastdds shm clean`` does, restricted to the run's own files.  Like that tool, it
-# races with a participant that opens the same shared port between the look at /proc and
-# the unlink (microseconds); that participant then listens on a port file no one else finds
-# until Fast DDS's own health check recreates it.  Processes of other users, whose maps
-# cannot be read, count as not using the files.
-
-def shm_files(pid: int) -> set:
-    """/dev/shm/fastrtps_* lock files (``_el``) that process ``pid`` holds open: the
-    segment and ports it owns."""
-    out = set()
-    try:
-        for fd in os.listdir(f'/proc/{pid}/fd'):
-            try:
-                target = os.readlink(f'/proc/{pid}/fd/{fd}')
-            except OSError:
-                continue
-            if target.startswith('/dev/shm/fastrtps_') and target.endswith('_el'):
-                out.add(target)
-    except OSError:
-        pass
-    return out
-
-
-def _users(files: set) -> set:
-    """Those of ``files`` that some live process maps or has open."""
-    used = set()
-    for entry in os.listdir('/proc'):
-        if not entry.isdigit():
-            continue
-        try:
-            with open(f'/proc/{entry}/maps', encoding='utf-8', errors='replace') as fh:
-                for line in fh:
-                    path = line.rstrip('\n').split(None, 5)[5:]
-                    if path and path[0] in files:
-                        used.add(path[0])
-            for fd in os.listdir(f'/proc/{entry}/fd'):
-                try:
-                    target = os.readlink(f'/proc/{entry}/fd/{fd}')
-                except OSError:
-                    continue
-                if target in files:
-                    used.add(target)
-        except OSError:
-            continue
-    return used
-
-
-def owned_shm(locks: set) -> set:
-    """The files behind the ``_el`` locks a process held: its segment, its ports and the
-    ports' mutexes (module comment)."""
-    out = set()
-    for lock in locks:
-        base = lock[:-3]
-        name = os.path.basename(base)[len('fastrtps_'):]
-        if name.startswith('port'):
-            out.add(os.path.join(os.path.dirname(base), f'sem.fastrtps_{name}_mutex'))
-        out |= {base, lock}
-    return out
-
-
-def _shm_group(f: str) -> str:
-    """The segment or port a file belongs to: ``fastrtps_X`` for ``fastrtps_X``,
-    ``fastrtps_X_el`` and ``sem.fastrtps_X_mutex``."""
-    name = os.path.basename(f)
-    if name.startswith('sem.'):
-        name = name[len('sem.'):].removesuffix('_mutex')
-    return name.removesuffix('_el')
-
-
-def stale_shm(files: set) -> list:
-    """Those of ``files`` that exist and belong to a segment or port none of whose files
-    (data, lock, mutex) a live process uses, sorted."""
-    cand = {f for f in files if f.startswith(('/dev/shm/fastrtps_', '/dev/shm/sem.fastrtps_')) and os.path.exists(f)}
-    busy = {_shm_group(f) for f in _users(cand)}
-    return sorted(f for f in cand if _shm_group(f) not in busy)
-
-
-def remove_stale_shm(files: set) -> list:
-    """Remove :func:`stale_shm` of ``files``; returns those removed."""
-    removed = []
-    for f in stale_shm(files):
-        try:
-            os.unlink(f)
-            removed.append(f)
-        except OSError:
-            pass
-    return removed
-
-
 def kill_and_clean(proc, timeout: float = 10.0) -> list:
     """SIGKILL ``proc`` (a Popen or a pid, or a list of them), wait for it, and remove the
     Fast DDS shared-memory files it owned that no live process uses (what the launcher does
@@ -475,7 +373,7 @@ def parse_compose(compose, sc, extra=()) -> list:
             if n not in base:
                 other = [g.name for g in graphs.GRAPHS.values() if n in g.node_names and g.name != fl.graph]
                 why = (f'it belongs to the {other[0]} graph, the scenario runs {fl.graph}' if other else
-                       f'no such node in this run')
+                       'no such node in this run')
                 raise ParameterError(f'--compose {compose!r}: node {n!r}: {why} (nodes: {", ".join(base_order)})')
             if not composable(base[n]):
                 raise ParameterError(f'--compose {compose!r}: node {n!r} has a command of its own and cannot '
@@ -613,6 +511,7 @@ class StatusReader:
         self.errors: dict = {}
         self.finished: dict = {}
         self.teardown: dict = {}                   # {node: (its process's exit code to be, when seen)}
+        self.dds_files: set = set()                # the Fast DDS lock files the processes reported
 
     def poll(self):
         try:
@@ -641,6 +540,8 @@ class StatusReader:
                 self.finished[node] = ev.get('code', 0)
             elif kind == 'teardown':
                 self.teardown.setdefault(node, (ev.get('code', 0), time.monotonic()))
+            elif kind == 'dds':
+                self.dds_files.update(f for f in ev.get('files', ()) if isinstance(f, str))
 
 
 class Graph:
@@ -1044,10 +945,13 @@ class Graph:
 
     def _clean_shm(self) -> list:
         """Once every process has ended: remove the shared-memory files any of them owned that
-        are still there and unused (module comment at :func:`shm_files`): a killed process
-        leaves its own, and the port files of the others when it still had them open; a
-        clean exit can leave a shared port file."""
-        files = set()
+        are still there and unused (:mod:`esdi_ros.shm`): a killed process leaves its own,
+        and the port files of the others when it still had them open; a clean exit can leave
+        a shared port file.  The files: those each process reported when it was up (its
+        ``dds`` status event) and those the launcher saw it hold (every 0.25 s, and before
+        it signals a process)."""
+        self.status.poll()
+        files = owned_shm(self.status.dds_files)
         for n in self.procs:
             files |= owned_shm(self.shm.get(n, set()))
         return remove_stale_shm(files) if files else []

@@ -3,7 +3,13 @@
 DDS isolation: this session picks its own ROS_DOMAIN_ID (from its process id, in
 1..200 so Fast DDS port numbers stay valid) and keeps discovery on this machine, so
 parallel sessions and other runs on the machine do not hear each other.  Child
-processes (nodes started by tests) inherit both variables.
+processes (nodes started by tests) inherit both variables.  Each test then runs in a
+domain of its own (:func:`own_domain`; module fixtures keep the session's), and the
+processes it started end with it: a participant that hangs, or a port it left locked,
+cannot reach the next test.  pytest-timeout (pytest.ini) fails a test that runs longer
+than 300 s, and the session stops before its next test once it has run
+``ESDI_TEST_BUDGET_MIN`` (60) minutes, so a hang is a failure that names its test, not a
+CI job killed at its limit.
 
 Logs: ``ROS_LOG_DIR`` is a directory of this session (rcl's node logs, and ``esdi run``'s
 run directories, which go there when it is set); it is removed at the end when the session
@@ -23,6 +29,8 @@ Segments of other sessions and of processes still alive are not looked at.
 import glob
 import os
 import pathlib
+import random
+import re
 import shutil
 import tempfile
 import threading
@@ -33,7 +41,8 @@ import pytest
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 CONFIG = ROOT / 'config'
 
-os.environ['ROS_DOMAIN_ID'] = str(1 + os.getpid() % 200)
+SESSION_DOMAIN = 1 + os.getpid() % 200         # module fixtures' (each test has its own: own_domain)
+os.environ['ROS_DOMAIN_ID'] = str(SESSION_DOMAIN)
 os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
 os.environ.setdefault('MPLBACKEND', 'Agg')
 LOG_DIR = tempfile.mkdtemp(prefix='esdi-test-logs-')
@@ -64,13 +73,18 @@ class SessionWatch(threading.Thread):
         #: process uses is the session's, also one no lock file names (a segment whose creation
         #: failed, e.g. under RLIMIT_FSIZE, is a 1-byte file without its _el)
         self.before = set(glob.glob('/dev/shm/fastrtps_*') + glob.glob('/dev/shm/sem.fastrtps_*'))
+        self.mutex = threading.Lock()       # the thread's scans and the tests' (own_domain)
 
     def run(self):
         while not self.halt.wait(self.period):
             self.scan()
 
     def scan(self):
-        from esdi_ros import launch
+        with self.mutex:
+            self._scan()
+
+    def _scan(self):
+        from esdi_ros import shm
         for entry in os.listdir('/proc'):
             if not entry.isdigit() or int(entry) == os.getpid():
                 continue
@@ -88,7 +102,7 @@ class SessionWatch(threading.Thread):
                         self.ours[key] = fh.read().replace(b'\0', b' ').decode(errors='replace').strip()
             except (OSError, IndexError):
                 continue
-            for lock in launch.shm_files(int(entry)):
+            for lock in shm.shm_files(int(entry)):
                 self.locks.setdefault(lock, self.ours.get(key, ''))
 
     def alive(self) -> dict:
@@ -97,12 +111,14 @@ class SessionWatch(threading.Thread):
         starts in this process, test_sweeps.py) is not counted: it ends with its parent,
         the session."""
         from esdi_ros import launch
-        return {pid: cmd for (pid, _), cmd in self.ours.items()
+        with self.mutex:
+            ours = list(self.ours.items())
+        return {pid: cmd for (pid, _), cmd in ours
                 if launch.process_running(pid) and 'multiprocessing.resource_tracker' not in cmd}
 
     def finish(self, wait=10.0) -> list:
         """Stop watching; the problems found (processes left running, shared memory leaked)."""
-        from esdi_ros import launch
+        from esdi_ros import launch, shm
         self.halt.set()
         self.join()
         self.scan()
@@ -113,14 +129,14 @@ class SessionWatch(threading.Thread):
         for pid in self.alive():
             launch.kill_and_clean(pid)
         for lock, cmd in sorted(self.locks.items()):
-            leaked = sorted(f for f in launch.owned_shm({lock}) if os.path.exists(f))
+            leaked = sorted(f for f in shm.owned_shm({lock}) if os.path.exists(f))
             if leaked:
-                removed = launch.remove_stale_shm(set(leaked))
+                removed = shm.remove_stale_shm(set(leaked))
                 problems += [f'Fast DDS shared memory left behind (now removed): {f} (owner: {cmd[:160]})'
                              for f in removed]
         new = set(glob.glob('/dev/shm/fastrtps_*') + glob.glob('/dev/shm/sem.fastrtps_*')) - self.before
         problems += [f'Fast DDS shared memory left behind (now removed): {f} (owner unknown: no lock file names it)'
-                     for f in launch.remove_stale_shm(new)]
+                     for f in shm.remove_stale_shm(new)]
         return problems
 
 
@@ -129,6 +145,85 @@ _WATCH = SessionWatch()
 
 def pytest_sessionstart(session):
     _WATCH.start()
+
+
+# --- one domain per test, and what a test started ends with it --------------------------------
+
+class Domains:
+    """ROS_DOMAIN_IDs for the tests: round robin over 1..200 (shuffled; not the session's
+    own), skipping a domain whose discovery ports some process has bound (another session's
+    test, a run on the machine) or of whose ports /dev/shm still holds a file (a port that a
+    killed process may have left locked: one CI run of 583 tests saw every participant of
+    the session's domain hang from one test on)."""
+
+    def __init__(self, session_domain: int):
+        self.order = [d for d in range(1, 201) if d != session_domain]
+        random.Random(os.getpid()).shuffle(self.order)
+        self.turn = 0
+
+    def take(self) -> int:
+        from esdi_ros import launch
+        ports = {int(m) for f in glob.glob('/dev/shm/fastrtps_port*')
+                 for m in re.findall(r'^fastrtps_port(\d+)', os.path.basename(f))}
+        for _ in self.order:
+            d = self.order[self.turn % len(self.order)]
+            self.turn += 1
+            lo = 7400 + 250 * d                                 # Fast DDS: a domain's ports
+            if not any(lo <= port < lo + 250 for port in ports) and launch._ports_free(d):
+                return d
+        raise RuntimeError('no ROS_DOMAIN_ID in 1..200 is free and clean for the next test')
+
+
+_DOMAINS = Domains(SESSION_DOMAIN)
+#: minutes after which the session stops before its next test (CI gives the whole job 90):
+#: a session that hangs still prints what failed
+BUDGET_MIN = float(os.environ.get('ESDI_TEST_BUDGET_MIN', '60'))
+_START = time.monotonic()
+#: s a test's processes may take to end after it (a node's DDS teardown: ~0.5-1.5 s;
+#: ESDI_TEST_LEFTOVER_GRACE)
+LEFTOVER_GRACE = float(os.environ.get('ESDI_TEST_LEFTOVER_GRACE', '15'))
+
+
+@pytest.fixture(autouse=True)
+def own_domain(monkeypatch):
+    """Each test gets its own ROS_DOMAIN_ID (:class:`Domains`); the processes it started
+    that still run :data:`LEFTOVER_GRACE` s after it are killed (with their Fast DDS files,
+    ``launch.kill_and_clean``) and fail it, so that neither a hung participant nor a port it
+    holds reaches the next test.  Module-scoped fixtures are set up before this one and run
+    in the session's domain."""
+    elapsed = (time.monotonic() - _START) / 60
+    if elapsed > BUDGET_MIN:
+        pytest.exit(f'the test session has run {elapsed:.0f} min, more than its budget of {BUDGET_MIN:g} '
+                    '(ESDI_TEST_BUDGET_MIN): stopped before the next test', returncode=1)
+    monkeypatch.setenv('ROS_DOMAIN_ID', str(_DOMAINS.take()))
+    _WATCH.scan()
+    before = set(_WATCH.alive())
+    yield
+    deadline = time.monotonic() + LEFTOVER_GRACE
+    while True:
+        _WATCH.scan()
+        left = {pid: cmd for pid, cmd in _WATCH.alive().items() if pid not in before}
+        if not left or time.monotonic() > deadline:
+            break
+        time.sleep(0.1)
+    if left:
+        from esdi_ros import launch
+        states = {pid: _state(pid) for pid in left}
+        launch.kill_and_clean(list(left))
+        pytest.fail(f'{len(left)} process(es) this test started still ran {LEFTOVER_GRACE:g} s after it (now '
+                    'killed): ' + '; '.join(f'{pid} [{states[pid]}] {cmd[:160]}' for pid, cmd in left.items()),
+                    pytrace=False)
+
+
+def _state(pid: int) -> str:
+    """A process's state letter and where in the kernel it waits (/proc)."""
+    try:
+        with open(f'/proc/{pid}/stat') as fh:
+            state = fh.read().rsplit(')', 1)[1].split()[0]
+        with open(f'/proc/{pid}/wchan') as fh:
+            return f'{state} {fh.read().strip() or "-"}'
+    except OSError:
+        return 'gone'
 
 
 #: a process left running or shared memory left behind fails the session (ESDI_LEAKS_FATAL=0:

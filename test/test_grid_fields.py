@@ -11,7 +11,7 @@ import pytest
 from scipy import ndimage
 
 from esdi_ros import cli
-from esdi_ros.core import fields, gridmaps, landscape, scenario, simulate
+from esdi_ros.core import fields, landscape, scenario, simulate
 from esdi_ros.core.errors import FieldDomainError, ParameterError
 
 from conftest import CONFIG

@@ -12,7 +12,7 @@ import time
 import pytest
 import yaml
 
-from esdi_ros import launch
+from esdi_ros import launch, shm
 from esdi_ros.core import scenario
 from esdi_ros.core.errors import EsdiError, ParameterError
 
@@ -195,8 +195,8 @@ def _finish(p, pids, timeout=60):
 @pytest.mark.ros
 def test_killed_node_stops_the_run_and_is_named(config_dir, tmp_path):
     p, pids = _start_run(config_dir / 'fig4_disk_a1.yaml', tmp_path)
-    locks = launch.shm_files(pids['sensor'])
-    every = set().union(*(launch.shm_files(pid) for pid in pids.values()))
+    locks = shm.shm_files(pids['sensor'])
+    every = set().union(*(shm.shm_files(pid) for pid in pids.values()))
     os.kill(pids['sensor'], signal.SIGKILL)
     out, err = _finish(p, pids)
     assert p.returncode == 1, err
@@ -207,14 +207,40 @@ def test_killed_node_stops_the_run_and_is_named(config_dir, tmp_path):
     assert all(info['exit_codes'][n] == 0 for n in ('plant', 'highpass', 'controller'))   # stopped cleanly
     # the killed node's Fast DDS shared-memory files are gone: its segment (0.5 MB), the
     # lock files, its ports of the run's domain and their mutexes
-    owned = launch.owned_shm(locks)
+    owned = shm.owned_shm(locks)
     segments = [f for f in owned if not os.path.basename(f).startswith(('fastrtps_port', 'sem.'))]
     assert len(segments) == 2 and any(f.endswith('_el') for f in segments), locks
     assert info['removed_shm'] and set(segments) <= set(info['removed_shm'])
     assert not [f for f in owned | set(info['removed_shm']) if os.path.exists(f)]
     # nor any port file of the nodes that stopped cleanly (the killed one still had them open)
-    assert not [f for f in launch.owned_shm(every) if os.path.exists(f)]
+    assert not [f for f in shm.owned_shm(every) if os.path.exists(f)]
     assert 'removed' in err and 'Fast DDS shared-memory files its nodes left' in err
+
+
+@pytest.mark.ros
+def test_a_node_killed_as_soon_as_it_is_up_leaves_no_shared_memory(config_dir, tmp_path):
+    """A node SIGKILLed the moment its participant exists, before the launcher has looked
+    at its process (every 0.25 s): the ``dds`` status event it sent named its files, and
+    the launcher removes them (one fresh-machine run of the test above saw them kept)."""
+    p = subprocess.Popen(ESDI + ['run', str(config_dir / 'fig4_disk_a1.yaml'), '--run-dir', str(tmp_path),
+                                 '--no-progress'], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    status, event = tmp_path / 'status.jsonl', None
+    deadline = time.monotonic() + 90
+    while event is None and time.monotonic() < deadline and p.poll() is None:
+        lines = status.read_text().splitlines() if status.exists() else []
+        event = next((e for e in map(json.loads, lines) if e['event'] == 'dds' and e['node'] == 'sensor'), None)
+        time.sleep(0.005)
+    if event is None:
+        launch.kill_and_clean(p)
+        pytest.fail(f'no dds event from the sensor: {p.communicate()}')
+    os.kill(event['pid'], signal.SIGKILL)
+    out, err = p.communicate(timeout=60)
+    assert p.returncode == 1 and "node 'sensor' was killed by SIGKILL" in err, err
+    segment = [f for f in event['files'] if not os.path.basename(f).startswith('fastrtps_port')]
+    assert len(segment) == 1 and len(event['files']) >= 2, event      # its segment's lock and its ports'
+    removed = json.loads((tmp_path / 'run.json').read_text())['removed_shm']
+    assert set(shm.owned_shm(set(segment))) <= set(removed), (segment, removed)
+    assert not [f for f in shm.owned_shm(set(event['files'])) if os.path.exists(f)]
 
 
 @pytest.mark.ros
@@ -290,7 +316,7 @@ def test_node_started_with_sigint_ignored_stops_on_sigint(config_dir, tmp_path):
                          stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, preexec_fn=_ignore_sigint)
     try:
         deadline = time.monotonic() + 60
-        while not launch.shm_files(p.pid):           # its DDS participant exists: rclpy is up
+        while not shm.shm_files(p.pid):           # its DDS participant exists: rclpy is up
             assert p.poll() is None and time.monotonic() < deadline, p.communicate()
             time.sleep(0.1)
         time.sleep(0.5)
@@ -313,16 +339,16 @@ def test_kill_and_clean_removes_what_a_killed_process_owned(config_dir, tmp_path
         p = subprocess.Popen([sys.executable, '-m', 'esdi_ros.nodes.highpass', '--ros-args', '--params-file',
                               params], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
         deadline = time.monotonic() + 60
-        while len(launch.shm_files(p.pid)) < 2 and time.monotonic() < deadline:
+        while len(shm.shm_files(p.pid)) < 2 and time.monotonic() < deadline:
             time.sleep(0.1)
-        return p, launch.owned_shm(launch.shm_files(p.pid))
+        return p, shm.owned_shm(shm.shm_files(p.pid))
     p, owned = start()
     assert any(os.path.basename(f).startswith('fastrtps_port') for f in owned), owned
     p.kill()
     p.wait()
     left = {f for f in owned if os.path.exists(f)}
     assert any(not os.path.basename(f).startswith(('fastrtps_port', 'sem.')) for f in left), left
-    assert set(launch.remove_stale_shm(left)) == left          # (the test cleans up after itself)
+    assert set(shm.remove_stale_shm(left)) == left          # (the test cleans up after itself)
     p, owned = start()
     removed = launch.kill_and_clean(p)
     assert p.returncode == -signal.SIGKILL
@@ -332,7 +358,7 @@ def test_kill_and_clean_removes_what_a_killed_process_owned(config_dir, tmp_path
 
 RELEASE = '''
 import os, signal, sys, threading, time
-from esdi_ros import launch
+from esdi_ros import launch, shm
 from esdi_ros.nodes import runtime
 from esdi_ros.nodes.highpass import Highpass
 from esdi_ros.nodes.sensor import Sensor
@@ -341,14 +367,14 @@ held = []
 
 def look_then_stop():                       # once the participant exists: SIGINT to this process
     deadline = time.monotonic() + 60
-    while len(launch.shm_files(os.getpid())) < 2 and time.monotonic() < deadline:
+    while len(shm.shm_files(os.getpid())) < 2 and time.monotonic() < deadline:
         time.sleep(0.1)
-    held.append(len(launch.shm_files(os.getpid())))
+    held.append(len(shm.shm_files(os.getpid())))
     os.kill(os.getpid(), signal.SIGINT)
 
 threading.Thread(target=look_then_stop, daemon=True).start()
 code = runtime.run_nodes(classes, ['node', '--ros-args', '--params-file', sys.argv[1]])
-print(code, held[0], len(launch.shm_files(os.getpid())))
+print(code, held[0], len(shm.shm_files(os.getpid())))
 '''
 
 

@@ -38,7 +38,7 @@ import pytest
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 import netns  # noqa: E402
 
-from esdi_ros import launch  # noqa: E402
+from esdi_ros import launch, shm  # noqa: E402
 
 pytestmark = pytest.mark.ros
 
@@ -159,7 +159,7 @@ class Child:
 
     def _sample(self):
         while not self._halt.is_set() and self.p.poll() is None:
-            self.locks |= launch.shm_files(self.p.pid)
+            self.locks |= shm.shm_files(self.p.pid)
             self._halt.wait(0.05)
 
     def _read(self):
@@ -199,7 +199,7 @@ class Child:
 def assert_no_shm_left(*children):
     """Once they all ended: none of the Fast DDS files that ``children`` owned is still
     there, but for ports that another live process (another session's) uses too."""
-    leaked = launch.stale_shm(launch.owned_shm(set().union(*(c.locks for c in children))))
+    leaked = shm.stale_shm(shm.owned_shm(set().union(*(c.locks for c in children))))
     assert not leaked, f'Fast DDS shared memory left behind: {leaked}'
 
 

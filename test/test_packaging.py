@@ -44,6 +44,7 @@ def _copy_package(dst):
 
 
 @pytest.mark.skipif(not (BIN / 'colcon').exists(), reason='colcon is installed by make venv')
+@pytest.mark.timeout(600)
 def test_colcon_build_gives_the_ros2_run_layout(tmp_path):
     src = tmp_path / 'src' / 'esdi_ros'
     _copy_package(src)
@@ -319,6 +320,7 @@ def _run(cmd, timeout, **kw):
 
 @pytest.mark.slow
 @pytest.mark.ros
+@pytest.mark.timeout(1500)          # its steps' own limits (pytest.ini's 300 s is for the others)
 def test_fresh_venv_pip_install_records_a_bag(tmp_path):
     """A new venv with the ROS wheels, then `pip install .` of the package alone (not editable,
     pinned by constraints.txt; the machine's pip cache and wheel directories serve the

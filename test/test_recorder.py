@@ -193,8 +193,8 @@ def test_write_error_is_one_line_and_the_bag_stays_readable(tmp_path):
         kill(pub)
         # the file-size limit also stops Fast DDS from sizing the recorder's 0.5 MB segment: it
         # leaves a 1-byte /dev/shm/fastrtps_<id> that no lock file names; remove it once unused
-        from esdi_ros import launch
-        launch.remove_stale_shm(set(glob.glob('/dev/shm/fastrtps_*')) - before)
+        from esdi_ros import shm
+        shm.remove_stale_shm(set(glob.glob('/dev/shm/fastrtps_*')) - before)
     err = rec.stderr.read()
     assert code == 1
     lines = [line for line in err.splitlines() if 'recorder: error:' in line]

@@ -29,6 +29,7 @@ from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 from rclpy.task import Future
 
+from .. import shm
 from ..core.errors import EsdiError
 from . import intraprocess, status, timesource
 from .callbacks import steady_clock
@@ -342,6 +343,9 @@ def run_nodes(classes, args=None, label: str | None = None, namespaces=None) -> 
                 status.emit('finished', name, code=2)
                 code = 2
                 return 2
+        # this process's Fast DDS files, to the launcher now, before the plant can step: it
+        # removes them should the process be killed, whenever that happens (esdi_ros.shm)
+        status.emit('dds', status_name(nodes[0]), files=sorted(shm.shm_files(os.getpid())))
         executor = make_executor()
         for node in nodes:
             executor.add_node(node)

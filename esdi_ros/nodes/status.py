@@ -12,6 +12,9 @@ Events (every one has ``event``, ``node`` -- the node's name -- and ``pid``):
 ``summary``   the plant, at the end: ``summary`` (the plant's summary dict);
 ``error``     a node that fails: ``message`` (one line, what the node's log says too);
 ``finished``  a node that has ended by itself: ``code`` (0 done, 1 failed, 2 bad parameters);
+``dds``       a process whose nodes are created, once, under its first node's name: ``files``
+              (the Fast DDS shared-memory lock files it holds, :func:`esdi_ros.shm.shm_files`),
+              which the launcher removes with what they lock if the process is killed;
 ``teardown``  every node of a process that has stopped -- its messages acknowledged, its
               files closed -- and now destroys its nodes and DDS participant: ``code``
               (the process's exit code to be; the launcher kills a process stuck there).
