@@ -221,7 +221,7 @@ class RunResult:
 
 # --- DDS environment -------------------------------------------------------------------------
 
-def _ports_free(domain: int, participants: int = 4) -> bool:
+def ports_free(domain: int, participants: int = 4) -> bool:
     """True if the unicast discovery and user ports of participants 0..participants-1 of
     ``domain`` (Fast DDS defaults: 7400 + 250 d + 10 + 2 p, + 11 + 2 p) can be bound."""
     base = 7400 + 250 * domain
@@ -254,7 +254,7 @@ def choose_domain_id(domain_id=None, env=None, rng=None) -> int:
     candidates = list(range(RANDOM_DOMAINS[0], RANDOM_DOMAINS[1] + 1))
     rng.shuffle(candidates)
     for d in candidates[:50]:
-        if _ports_free(d):
+        if ports_free(d):
             return d
     raise EsdiError('no free ROS_DOMAIN_ID found in 1..200 (50 tried); pass --domain-id')
 

@@ -106,3 +106,25 @@ def remove_stale_shm(files: set) -> list:
         except OSError:
             pass
     return removed
+
+
+
+#: the ports 7000 + participant index, which participants of every domain open
+SHARED_PORTS = range(7000, 7400)
+
+
+def port_files(ports) -> set:
+    """The files in /dev/shm of the ports ``ports`` (a range): each port's data, lock and
+    mutex."""
+    out = set()
+    for name in os.listdir('/dev/shm'):
+        base = name.removeprefix('sem.').removesuffix('_mutex').removesuffix('_el')
+        number = base.removeprefix('fastrtps_port')
+        if base.startswith('fastrtps_port') and number.isdigit() and int(number) in ports:
+            out.add(os.path.join('/dev/shm', name))
+    return out
+
+
+def domain_ports(domain: int) -> range:
+    """The ports of ROS domain ``domain`` (Fast DDS: 7400 + 250 d ... + 249)."""
+    return range(7400 + 250 * domain, 7650 + 250 * domain)

@@ -30,7 +30,6 @@ import glob
 import os
 import pathlib
 import random
-import re
 import shutil
 import tempfile
 import threading
@@ -162,14 +161,11 @@ class Domains:
         self.turn = 0
 
     def take(self) -> int:
-        from esdi_ros import launch
-        ports = {int(m) for f in glob.glob('/dev/shm/fastrtps_port*')
-                 for m in re.findall(r'^fastrtps_port(\d+)', os.path.basename(f))}
+        from esdi_ros import launch, shm
         for _ in self.order:
             d = self.order[self.turn % len(self.order)]
             self.turn += 1
-            lo = 7400 + 250 * d                                 # Fast DDS: a domain's ports
-            if not any(lo <= port < lo + 250 for port in ports) and launch._ports_free(d):
+            if not shm.port_files(shm.domain_ports(d)) and launch.ports_free(d):
                 return d
         raise RuntimeError('no ROS_DOMAIN_ID in 1..200 is free and clean for the next test')
 
@@ -189,13 +185,16 @@ def own_domain(monkeypatch):
     """Each test gets its own ROS_DOMAIN_ID (:class:`Domains`); the processes it started
     that still run :data:`LEFTOVER_GRACE` s after it are killed (with their Fast DDS files,
     ``launch.kill_and_clean``) and fail it, so that neither a hung participant nor a port it
-    holds reaches the next test.  Module-scoped fixtures are set up before this one and run
-    in the session's domain."""
+    holds reaches the next test; then the port files of the domain and the shared ones
+    (7000 + participant index) that no live process uses are removed.  Module-scoped
+    fixtures are set up before this one and run in the session's domain."""
     elapsed = (time.monotonic() - _START) / 60
     if elapsed > BUDGET_MIN:
         pytest.exit(f'the test session has run {elapsed:.0f} min, more than its budget of {BUDGET_MIN:g} '
                     '(ESDI_TEST_BUDGET_MIN): stopped before the next test', returncode=1)
-    monkeypatch.setenv('ROS_DOMAIN_ID', str(_DOMAINS.take()))
+    from esdi_ros import launch, shm
+    domain = _DOMAINS.take()
+    monkeypatch.setenv('ROS_DOMAIN_ID', str(domain))
     _WATCH.scan()
     before = set(_WATCH.alive())
     yield
@@ -206,10 +205,15 @@ def own_domain(monkeypatch):
         if not left or time.monotonic() > deadline:
             break
         time.sleep(0.1)
+    states = {pid: _state(pid) for pid in left}
     if left:
-        from esdi_ros import launch
-        states = {pid: _state(pid) for pid in left}
         launch.kill_and_clean(list(left))
+    # what the launcher does after a run, for the processes the test started by hand: the
+    # port files of the domain, and the shared ones, that no live process uses (Fast DDS
+    # itself can leave one when two processes close a port at once; with one domain a
+    # session, the next test's participants reused and then removed it)
+    shm.remove_stale_shm(shm.port_files(shm.domain_ports(domain)) | shm.port_files(shm.SHARED_PORTS))
+    if left:
         pytest.fail(f'{len(left)} process(es) this test started still ran {LEFTOVER_GRACE:g} s after it (now '
                     'killed): ' + '; '.join(f'{pid} [{states[pid]}] {cmd[:160]}' for pid, cmd in left.items()),
                     pytrace=False)

@@ -25,7 +25,7 @@ def test_domain_id_choice():
     assert launch.choose_domain_id(7, env={'ROS_DOMAIN_ID': '9'}) == 7
     assert launch.choose_domain_id(None, env={'ROS_DOMAIN_ID': '9'}) == 9
     d = launch.choose_domain_id(None, env={}, rng=random.Random(3))
-    assert 1 <= d <= 200 and launch._ports_free(d)
+    assert 1 <= d <= 200 and launch.ports_free(d)
     with pytest.raises(ParameterError, match=r'--domain-id = 300: expected an integer in 0\.\.232'):
         launch.choose_domain_id(300, env={})
     with pytest.raises(ParameterError, match=r"ROS_DOMAIN_ID = 'x': expected an integer"):
@@ -47,7 +47,7 @@ def test_a_used_domain_is_not_free():
             s.close()
             continue
         try:
-            assert not launch._ports_free(d)
+            assert not launch.ports_free(d)
         finally:
             s.close()
         return

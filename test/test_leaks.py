@@ -176,6 +176,7 @@ def test_a_domain_with_a_port_file_left_in_dev_shm_is_not_handed_out(monkeypatch
     process may have left locked) and one whose discovery port some process has bound."""
     import socket
     from conftest import Domains
+    from esdi_ros import shm
     domains = Domains(session_domain=0)
     domains.order = [150, 151, 152]
     port_file = f'/dev/shm/fastrtps_port{7400 + 250 * 150 + 11}'
@@ -183,6 +184,8 @@ def test_a_domain_with_a_port_file_left_in_dev_shm_is_not_handed_out(monkeypatch
     with open(port_file, 'w'), socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
         s.bind(('0.0.0.0', 7400 + 250 * 151 + 10))
         try:
+            assert shm.port_files(shm.domain_ports(150)) == {port_file}
+            assert not shm.port_files(shm.domain_ports(149))
             assert [domains.take(), domains.take()] == [152, 152]
         finally:
             os.unlink(port_file)
