@@ -498,8 +498,9 @@ class _Terminated(Exception):
 class StatusReader:
     """Reads the run's status file (one JSON object a line, appended by the nodes:
     :mod:`esdi_ros.nodes.status`) as it grows: the plant's latest ``progress``, its
-    ``summary``, each node's ``error`` and ``finished`` code, and when (launcher's clock)
-    its process began its ``teardown``."""
+    ``summary``, each node's ``error`` and ``finished`` code, when (launcher's clock)
+    its process began its ``teardown``, and the Fast DDS files the processes reported
+    (``dds``)."""
 
     def __init__(self, path: Path):
         self.path = path

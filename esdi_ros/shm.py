@@ -108,7 +108,6 @@ def remove_stale_shm(files: set) -> list:
     return removed
 
 
-
 #: the ports 7000 + participant index, which participants of every domain open
 SHARED_PORTS = range(7000, 7400)
 

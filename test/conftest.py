@@ -6,10 +6,11 @@ parallel sessions and other runs on the machine do not hear each other.  Child
 processes (nodes started by tests) inherit both variables.  Each test then runs in a
 domain of its own (:func:`own_domain`; module fixtures keep the session's), and the
 processes it started end with it: a participant that hangs, or a port it left locked,
-cannot reach the next test.  pytest-timeout (pytest.ini) fails a test that runs longer
-than 300 s, and the session stops before its next test once it has run
-``ESDI_TEST_BUDGET_MIN`` (60) minutes, so a hang is a failure that names its test, not a
-CI job killed at its limit.
+cannot reach the next test in its domain.  pytest-timeout (pytest.ini) fails a test that
+runs longer than 300 s; one still running 60 s later (blocked in C code, where SIGALRM's
+handler never runs) ends the session with its tracebacks (:func:`_hard_stop`); and the
+session stops before its next test once it has run ``ESDI_TEST_BUDGET_MIN`` (60) minutes:
+a hang is a failure that names its test, not a CI job killed at its limit.
 
 Logs: ``ROS_LOG_DIR`` is a directory of this session (rcl's node logs, and ``esdi run``'s
 run directories, which go there when it is set); it is removed at the end when the session
@@ -26,11 +27,13 @@ only); so does any other Fast DDS file that appeared during the session and that
 process uses (one no lock file names: a segment whose creation failed).
 Segments of other sessions and of processes still alive are not looked at.
 """
+import faulthandler
 import glob
 import os
 import pathlib
 import random
 import shutil
+import sys
 import tempfile
 import threading
 import time
@@ -107,13 +110,19 @@ class SessionWatch(threading.Thread):
     def alive(self) -> dict:
         """{pid: command} of the session's processes still running (not zombies); the
         standard library's multiprocessing resource tracker (which a Dask LocalCluster
-        starts in this process, test_sweeps.py) is not counted: it ends with its parent,
-        the session."""
+        starts in this process, test_sweeps.py) and forkserver are not counted: they end
+        with their parent, the session."""
         from esdi_ros import launch
         with self.mutex:
             ours = list(self.ours.items())
         return {pid: cmd for (pid, _), cmd in ours
-                if launch.process_running(pid) and 'multiprocessing.resource_tracker' not in cmd}
+                if launch.process_running(pid) and 'multiprocessing.resource_tracker' not in cmd
+                and 'multiprocessing.forkserver' not in cmd}
+
+    def locks_seen(self) -> set:
+        """The Fast DDS lock files the session's processes have been seen holding."""
+        with self.mutex:
+            return set(self.locks)
 
     def finish(self, wait=10.0) -> list:
         """Stop watching; the problems found (processes left running, shared memory leaked)."""
@@ -178,41 +187,84 @@ _START = time.monotonic()
 #: s a test's processes may take to end after it (a node's DDS teardown: ~0.5-1.5 s;
 #: ESDI_TEST_LEFTOVER_GRACE)
 LEFTOVER_GRACE = float(os.environ.get('ESDI_TEST_LEFTOVER_GRACE', '15'))
+#: s after pytest-timeout's limit at which a test that is still running -- blocked in C code
+#: (a Fast DDS call in this process), where SIGALRM's Python handler never runs -- ends the
+#: session with every thread's traceback (:func:`_hard_stop`; ESDI_TEST_HARD_MARGIN)
+HARD_MARGIN = float(os.environ.get('ESDI_TEST_HARD_MARGIN', '60'))
 
 
-@pytest.fixture(autouse=True)
-def own_domain(monkeypatch):
-    """Each test gets its own ROS_DOMAIN_ID (:class:`Domains`); the processes it started
-    that still run :data:`LEFTOVER_GRACE` s after it are killed (with their Fast DDS files,
-    ``launch.kill_and_clean``) and fail it, so that neither a hung participant nor a port it
-    holds reaches the next test; then the port files of the domain and the shared ones
-    (7000 + participant index) that no live process uses are removed.  Module-scoped
-    fixtures are set up before this one and run in the session's domain."""
+def _hard_stop(config, nodeid: str, after: float):
+    """Run by a timer thread: print which test is stuck and every thread's traceback on the
+    real stderr (pytest's capture suspended), then end the session with exit code 1."""
+    capman = config.pluginmanager.getplugin('capturemanager')
+    if capman is not None:
+        capman.suspend_global_capture()
+    sys.stderr.write(f'\n{nodeid}: still running {after:g} s after its start, past its timeout: blocked where '
+                     'SIGALRM cannot reach it (C code?); the test session stops here (exit code 1). Threads:\n')
+    sys.stderr.flush()
+    faulthandler.dump_traceback(file=sys.stderr, all_threads=True)
+    sys.stderr.flush()
+    os._exit(1)
+
+
+@pytest.hookimpl(tryfirst=True)
+def pytest_runtest_setup(item):
+    """Before the test's fixtures: stop the session once it has run :data:`BUDGET_MIN`."""
     elapsed = (time.monotonic() - _START) / 60
     if elapsed > BUDGET_MIN:
         pytest.exit(f'the test session has run {elapsed:.0f} min, more than its budget of {BUDGET_MIN:g} '
                     '(ESDI_TEST_BUDGET_MIN): stopped before the next test', returncode=1)
+
+
+def _timeout(item) -> float:
+    """pytest-timeout's limit for ``item`` (its marker, else pytest.ini's)."""
+    marker = item.get_closest_marker('timeout')
+    if marker is not None and marker.args:
+        return float(marker.args[0])
+    return float(item.config.getini('timeout') or 0)
+
+
+@pytest.fixture(autouse=True)
+def own_domain(request, monkeypatch):
+    """Each test gets its own ROS_DOMAIN_ID (:class:`Domains`).  The processes it started
+    that still run :data:`LEFTOVER_GRACE` s after it are killed (with their Fast DDS files,
+    ``launch.kill_and_clean``) and reported as an error of the test, so that neither a hung
+    participant nor a port it holds reaches the next test; then the port files of its domain
+    that no live process uses, and the shared ports (7000 + participant index) its processes
+    were seen holding if no live process uses them, are removed -- what the launcher does
+    after a run, for processes a test started by hand (Fast DDS itself can leave such a file
+    when two processes close a port at once; with one domain a session, the next test's
+    participants reused and then removed it).  Module-scoped fixtures that a test requests
+    are set up before this one and run in the session's domain (one fetched with
+    ``request.getfixturevalue`` runs in the test's).  A test still running
+    :data:`HARD_MARGIN` s after its timeout ends the session (:func:`_hard_stop`)."""
     from esdi_ros import launch, shm
+    limit = _timeout(request.node)
+    hard = threading.Timer(limit + HARD_MARGIN, _hard_stop, (request.config, request.node.nodeid, limit + HARD_MARGIN))
+    hard.daemon = True
+    if limit > 0:
+        hard.start()
     domain = _DOMAINS.take()
     monkeypatch.setenv('ROS_DOMAIN_ID', str(domain))
     _WATCH.scan()
-    before = set(_WATCH.alive())
+    before, locks_before = set(_WATCH.alive()), _WATCH.locks_seen()
     yield
-    deadline = time.monotonic() + LEFTOVER_GRACE
-    while True:
-        _WATCH.scan()
-        left = {pid: cmd for pid, cmd in _WATCH.alive().items() if pid not in before}
-        if not left or time.monotonic() > deadline:
-            break
-        time.sleep(0.1)
-    states = {pid: _state(pid) for pid in left}
-    if left:
-        launch.kill_and_clean(list(left))
-    # what the launcher does after a run, for the processes the test started by hand: the
-    # port files of the domain, and the shared ones, that no live process uses (Fast DDS
-    # itself can leave one when two processes close a port at once; with one domain a
-    # session, the next test's participants reused and then removed it)
-    shm.remove_stale_shm(shm.port_files(shm.domain_ports(domain)) | shm.port_files(shm.SHARED_PORTS))
+    left, states = {}, {}
+    try:
+        deadline = time.monotonic() + LEFTOVER_GRACE
+        while True:
+            _WATCH.scan()
+            left = {pid: cmd for pid, cmd in _WATCH.alive().items() if pid not in before}
+            if not left or time.monotonic() > deadline:
+                break
+            time.sleep(0.1)
+    finally:                                  # (also when pytest-timeout fires in the wait)
+        states = {pid: _state(pid) for pid in left}
+        if left:
+            launch.kill_and_clean(list(left))
+        shared = shm.owned_shm(_WATCH.locks_seen() - locks_before) & shm.port_files(shm.SHARED_PORTS)
+        shm.remove_stale_shm(shm.port_files(shm.domain_ports(domain)) | shared)
+        hard.cancel()
     if left:
         pytest.fail(f'{len(left)} process(es) this test started still ran {LEFTOVER_GRACE:g} s after it (now '
                     'killed): ' + '; '.join(f'{pid} [{states[pid]}] {cmd[:160]}' for pid, cmd in left.items()),
@@ -235,7 +287,7 @@ def _state(pid: int) -> str:
 LEAKS_FATAL = os.environ.get('ESDI_LEAKS_FATAL', '1') != '0'
 
 
-@pytest.hookimpl(tryfirst=True)
+@pytest.hookimpl(trylast=True)          # after pytest's own, which tears down the fixtures still up
 def pytest_sessionfinish(session, exitstatus):
     session.config._esdi_leaks = _WATCH.finish()
     fatal = [p for p in session.config._esdi_leaks if LEAKS_FATAL or p.startswith('process ')]

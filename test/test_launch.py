@@ -8,6 +8,7 @@ import signal
 import subprocess
 import sys
 import time
+import types
 
 import pytest
 import yaml
@@ -217,19 +218,27 @@ def test_killed_node_stops_the_run_and_is_named(config_dir, tmp_path):
     assert 'removed' in err and 'Fast DDS shared-memory files its nodes left' in err
 
 
+def _dds_event(status, node, until, alive=lambda: True):
+    """The ``dds`` status event of ``node`` once it is in the file ``status`` (complete lines
+    only), or None at the monotonic time ``until`` or when ``alive()`` turns false."""
+    while time.monotonic() < until and alive():
+        text = status.read_text() if status.exists() else ''
+        for line in text[:text.rfind('\n') + 1].splitlines():
+            event = json.loads(line)
+            if event['event'] == 'dds' and event['node'] == node:
+                return event
+        time.sleep(0.005)
+    return None
+
+
 @pytest.mark.ros
 def test_a_node_killed_as_soon_as_it_is_up_leaves_no_shared_memory(config_dir, tmp_path):
-    """A node SIGKILLed the moment its participant exists, before the launcher has looked
-    at its process (every 0.25 s): the ``dds`` status event it sent named its files, and
-    the launcher removes them (one fresh-machine run of the test above saw them kept)."""
+    """A node SIGKILLed the moment its participant exists: the ``dds`` status event it
+    sent names its files, and the launcher removes them.  (The launcher's own look, every
+    0.25 s, often sees them too; the test below takes that look away.)"""
     p = subprocess.Popen(ESDI + ['run', str(config_dir / 'fig4_disk_a1.yaml'), '--run-dir', str(tmp_path),
                                  '--no-progress'], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    status, event = tmp_path / 'status.jsonl', None
-    deadline = time.monotonic() + 90
-    while event is None and time.monotonic() < deadline and p.poll() is None:
-        lines = status.read_text().splitlines() if status.exists() else []
-        event = next((e for e in map(json.loads, lines) if e['event'] == 'dds' and e['node'] == 'sensor'), None)
-        time.sleep(0.005)
+    event = _dds_event(tmp_path / 'status.jsonl', 'sensor', time.monotonic() + 90, lambda: p.poll() is None)
     if event is None:
         launch.kill_and_clean(p)
         pytest.fail(f'no dds event from the sensor: {p.communicate()}')
@@ -241,6 +250,29 @@ def test_a_node_killed_as_soon_as_it_is_up_leaves_no_shared_memory(config_dir, t
     removed = json.loads((tmp_path / 'run.json').read_text())['removed_shm']
     assert set(shm.owned_shm(set(segment))) <= set(removed), (segment, removed)
     assert not [f for f in shm.owned_shm(set(event['files'])) if os.path.exists(f)]
+
+
+@pytest.mark.ros
+def test_the_launcher_removes_what_only_the_dds_event_names(config_dir, tmp_path):
+    """Graph._clean_shm with no look of its own at the process (``shm`` empty): the files
+    of a SIGKILLed node come from its ``dds`` event alone -- its segment with its lock, and
+    the ports of its domain."""
+    params = scenario.load(config_dir / 'fig4_disk_a1.yaml').write_params_file(tmp_path / 'params.yaml')
+    status = tmp_path / 'status.jsonl'
+    p = subprocess.Popen([sys.executable, '-m', 'esdi_ros.nodes.highpass', '--ros-args', '--params-file', params],
+                         env={**os.environ, launch.STATUS_ENV: str(status)}, stdout=subprocess.DEVNULL,
+                         stderr=subprocess.DEVNULL)
+    event = _dds_event(status, 'highpass', time.monotonic() + 60, lambda: p.poll() is None)
+    p.kill()
+    p.wait()
+    assert event is not None and event['pid'] == p.pid
+    files = shm.owned_shm(set(event['files']))
+    mine = {f for f in files if not os.path.basename(f).startswith(('fastrtps_port', 'sem.'))} | \
+        (files & shm.port_files(shm.domain_ports(int(os.environ['ROS_DOMAIN_ID']))))
+    assert len(mine) >= 4 and all(os.path.exists(f) for f in mine), files   # a plain SIGKILL leaves them
+    graph = types.SimpleNamespace(status=launch.StatusReader(status), procs={}, shm={})
+    removed = launch.Graph._clean_shm(graph)
+    assert mine <= set(removed) and not [f for f in mine if os.path.exists(f)], (mine, removed)
 
 
 @pytest.mark.ros

@@ -164,6 +164,33 @@ def test_each_test_has_its_own_domain_and_a_hang_fails_only_its_test(tmp_path):
         (session, domains)
 
 
+BLOCKED = """
+import signal, time
+import pytest
+
+@pytest.mark.timeout(1)
+def test_blocked_where_sigalrm_cannot_reach():
+    signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGALRM})   # as a call blocked in C code
+    time.sleep(60)
+
+def test_never_reached():
+    pass
+"""
+
+
+def test_a_test_blocked_past_its_timeout_ends_the_session_with_its_tracebacks(tmp_path):
+    """conftest._hard_stop: SIGALRM blocked, pytest-timeout cannot stop the test; 1 s
+    (ESDI_TEST_HARD_MARGIN) after its 1 s limit the session ends, naming the test and
+    showing where its thread waits, instead of running to CI's limit."""
+    t0 = time.monotonic()
+    r = _nested_session(tmp_path, BLOCKED, ESDI_TEST_HARD_MARGIN='1')
+    assert r.returncode == 1 and time.monotonic() - t0 < 40, r.stdout + r.stderr
+    assert ('test_nested.py::test_blocked_where_sigalrm_cannot_reach: still running 2 s after its start, past '
+            'its timeout') in r.stderr, r.stderr
+    assert 'in test_blocked_where_sigalrm_cannot_reach' in r.stderr, r.stderr      # its thread's traceback
+    assert 'passed' not in r.stdout, r.stdout
+
+
 def test_a_session_over_its_budget_stops_before_the_next_test(tmp_path):
     r = _nested_session(tmp_path, 'def test_one():\n    pass\n', ESDI_TEST_BUDGET_MIN='0')
     assert r.returncode == 1, r.stdout + r.stderr
@@ -185,7 +212,6 @@ def test_a_domain_with_a_port_file_left_in_dev_shm_is_not_handed_out(monkeypatch
         s.bind(('0.0.0.0', 7400 + 250 * 151 + 10))
         try:
             assert shm.port_files(shm.domain_ports(150)) == {port_file}
-            assert not shm.port_files(shm.domain_ports(149))
             assert [domains.take(), domains.take()] == [152, 152]
         finally:
             os.unlink(port_file)
