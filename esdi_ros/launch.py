@@ -89,7 +89,7 @@ import yaml
 from .core.errors import EsdiError, ParameterError
 from .core.fleet import Fleet, as_fleet
 from .core.scenario import Scenario
-from .shm import owned_shm, remove_stale_shm, shm_files
+from .shm import domain_ports, owned_shm, remove_stale_shm, shm_files
 
 #: highest ROS_DOMAIN_ID that Fast DDS accepts with its default port parameters
 MAX_DOMAIN_ID = 232
@@ -224,7 +224,7 @@ class RunResult:
 def ports_free(domain: int, participants: int = 4) -> bool:
     """True if the unicast discovery and user ports of participants 0..participants-1 of
     ``domain`` (Fast DDS defaults: 7400 + 250 d + 10 + 2 p, + 11 + 2 p) can be bound."""
-    base = 7400 + 250 * domain
+    base = domain_ports(domain).start
     for port in [base + 10 + 2 * p + i for p in range(participants) for i in (0, 1)]:
         with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
             try:

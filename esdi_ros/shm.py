@@ -68,7 +68,7 @@ def _users(files: set) -> set:
 
 def owned_shm(locks: set) -> set:
     """The files behind the ``_el`` locks a process held: its segment, its ports and the
-    ports' mutexes (module comment)."""
+    ports' mutexes (module docstring)."""
     out = set()
     for lock in locks:
         base = lock[:-3]
