@@ -8,9 +8,10 @@ domain of its own (:func:`own_domain`; module fixtures keep the session's), and 
 processes it started end with it: a participant that hangs, or a port it left locked,
 cannot reach the next test in its domain.  pytest-timeout (pytest.ini) fails a test that
 runs longer than 300 s; one still running 60 s later (blocked in C code, where SIGALRM's
-handler never runs) ends the session with its tracebacks (:func:`_hard_stop`); and the
-session stops before its next test once it has run ``ESDI_TEST_BUDGET_MIN`` (60) minutes:
-a hang is a failure that names its test, not a CI job killed at its limit.
+handler never runs) ends the session with its tracebacks (:func:`_hard_stop`), as does the
+session's own timer at ``ESDI_TEST_SESSION_HARD_MIN`` (75) minutes; and the session stops
+before its next test once it has run ``ESDI_TEST_BUDGET_MIN`` (60) minutes: a hang is a
+failure that names its test, not a CI job killed at its limit.
 
 Logs: ``ROS_LOG_DIR`` is a directory of this session (rcl's node logs, and ``esdi run``'s
 run directories, which go there when it is set); it is removed at the end when the session
@@ -153,6 +154,11 @@ _WATCH = SessionWatch()
 
 def pytest_sessionstart(session):
     _WATCH.start()
+    # what no test's own limit covers (a module fixture blocked in C code): the whole session
+    limit = SESSION_HARD_MIN * 60
+    hard = threading.Timer(limit, _hard_stop, (session.config, 'the test session', limit))
+    hard.daemon = True
+    hard.start()
 
 
 # --- one domain per test, and what a test started ends with it --------------------------------
@@ -191,6 +197,9 @@ LEFTOVER_GRACE = float(os.environ.get('ESDI_TEST_LEFTOVER_GRACE', '15'))
 #: (a Fast DDS call in this process), where SIGALRM's Python handler never runs -- ends the
 #: session with every thread's traceback (:func:`_hard_stop`; ESDI_TEST_HARD_MARGIN)
 HARD_MARGIN = float(os.environ.get('ESDI_TEST_HARD_MARGIN', '60'))
+#: minutes after which the session ends that way whatever it is doing (CI's limit is 90;
+#: ESDI_TEST_SESSION_HARD_MIN)
+SESSION_HARD_MIN = float(os.environ.get('ESDI_TEST_SESSION_HARD_MIN', str(BUDGET_MIN + 15)))
 
 
 def _hard_stop(config, nodeid: str, after: float):

@@ -191,6 +191,16 @@ def test_a_test_blocked_past_its_timeout_ends_the_session_with_its_tracebacks(tm
     assert 'passed' not in r.stdout, r.stdout
 
 
+def test_a_session_past_its_hard_limit_ends_whatever_it_does(tmp_path):
+    """No pytest-timeout limit (0) and SIGALRM blocked: the session's own timer (1.2 s,
+    ESDI_TEST_SESSION_HARD_MIN) ends it."""
+    body = BLOCKED.replace('@pytest.mark.timeout(1)', '@pytest.mark.timeout(0)')
+    r = _nested_session(tmp_path, body, ESDI_TEST_SESSION_HARD_MIN='0.02')
+    assert r.returncode == 1, r.stdout + r.stderr
+    assert 'the test session: still running 1.2 s after its start' in r.stderr, r.stderr
+    assert 'in test_blocked_where_sigalrm_cannot_reach' in r.stderr, r.stderr
+
+
 def test_a_session_over_its_budget_stops_before_the_next_test(tmp_path):
     r = _nested_session(tmp_path, 'def test_one():\n    pass\n', ESDI_TEST_BUDGET_MIN='0')
     assert r.returncode == 1, r.stdout + r.stderr
