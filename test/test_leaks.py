@@ -1,6 +1,8 @@
-"""The session-end check of test/conftest.py: a test session that leaves a process running
-or a Fast DDS shared-memory segment behind fails, names them and removes them (a pytest
-session of its own on a test file written here, with this conftest)."""
+"""The safeguards of test/conftest.py, most in a pytest session of its own on a test file
+written here, with that conftest: a session that leaves a process running or a Fast DDS
+shared-memory segment behind fails, names them and removes them; each test has its own
+ROS domain and its leftover processes are its error; a hang is stopped (pytest-timeout,
+the hard stop past it, the session's timer and its budget)."""
 import os
 import shutil
 import subprocess
@@ -52,8 +54,8 @@ def test_with_a_module_fixture_left_running(module_process):
 @pytest.mark.ros
 def test_a_session_that_leaks_fails_and_is_cleaned_up(tmp_path, config_dir):
     """The SIGKILLed node's segment is found at the session's end; the process a test left
-    fails that test (conftest.own_domain), and the one a module fixture left, whose tests
-    have no claim on it, fails the session."""
+    is an error of that test (conftest.own_domain), and the one a module fixture left, whose
+    tests have no claim on it, fails the session."""
     shutil.copy(os.path.join(HERE, 'conftest.py'), tmp_path / 'conftest.py')
     locks, pidfile, module_pidfile = tmp_path / 'locks.txt', tmp_path / 'pid.txt', tmp_path / 'module-pid.txt'
     (tmp_path / 'test_leaky.py').write_text(textwrap.dedent(LEAKY).format(
