@@ -290,13 +290,19 @@ def kill_and_clean(proc, timeout: float = 10.0) -> list:
     return remove_stale_shm(owned_shm(locks))
 
 
-def process_running(pid: int) -> bool:
-    """``pid`` exists and is no zombie."""
+def process_state(pid: int) -> str:
+    """The state letter of process ``pid`` (/proc/<pid>/stat: 'R', 'S', 'Z', ...), '' if
+    there is no such process."""
     try:
         with open(f'/proc/{pid}/stat') as fh:
-            return fh.read().rsplit(')', 1)[1].split()[0] != 'Z'
+            return fh.read().rsplit(')', 1)[1].split()[0]
     except OSError:
-        return False
+        return ''
+
+
+def process_running(pid: int) -> bool:
+    """``pid`` exists and is no zombie."""
+    return process_state(pid) not in ('', 'Z')
 
 
 # --- composition ------------------------------------------------------------------------------

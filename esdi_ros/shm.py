@@ -117,9 +117,9 @@ def port_files(ports) -> set:
     mutex."""
     out = set()
     for name in os.listdir('/dev/shm'):
-        base = name.removeprefix('sem.').removesuffix('_mutex').removesuffix('_el')
-        number = base.removeprefix('fastrtps_port')
-        if base.startswith('fastrtps_port') and number.isdigit() and int(number) in ports:
+        group = _shm_group(name)
+        number = group.removeprefix('fastrtps_port')
+        if group.startswith('fastrtps_port') and number.isdigit() and int(number) in ports:
             out.add(os.path.join('/dev/shm', name))
     return out
 

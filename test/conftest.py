@@ -282,11 +282,11 @@ def own_domain(request, monkeypatch):
 
 def _state(pid: int) -> str:
     """A process's state letter and where in the kernel it waits (/proc)."""
+    from esdi_ros import launch
     try:
-        with open(f'/proc/{pid}/stat') as fh:
-            state = fh.read().rsplit(')', 1)[1].split()[0]
+        state = launch.process_state(pid)
         with open(f'/proc/{pid}/wchan') as fh:
-            return f'{state} {fh.read().strip() or "-"}'
+            return f'{state} {fh.read().strip() or "-"}' if state else 'gone'
     except OSError:
         return 'gone'
 
